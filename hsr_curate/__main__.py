@@ -1,0 +1,3 @@
+from hsr_curate.cli import main
+
+main()

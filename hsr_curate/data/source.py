@@ -1,0 +1,275 @@
+"""Open a LeRobot dataset (local root or Hub repo id) and read it the cheap way.
+
+Metadata comes from lerobot's own :class:`LeRobotDatasetMetadata` (we never re-parse the format);
+low-dimensional columns (state, action, indices) are read columnar from the parquet files with
+pyarrow, memory-mapped, without decoding a single image or video frame — what clustering, scoring
+and retrieval need on a 1.7 TB prior.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from hsr_curate.data.mapping import FeatureMapping, load_mapping
+from hsr_curate.errors import DataError
+
+_REPO_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
+INDEX_COLUMNS = ("index", "episode_index", "frame_index", "timestamp", "task_index")
+
+
+@dataclass(frozen=True, order=True)
+class Segment:
+    """A frame range inside one source episode: ``[from_frame, to_frame)``, episode-local."""
+
+    episode_index: int
+    from_frame: int
+    to_frame: int
+
+    @property
+    def length(self) -> int:
+        return self.to_frame - self.from_frame
+
+
+def _to_numpy(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """Fixed-size list / list columns → 2-D array; scalar columns → 1-D."""
+    arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+    if pa.types.is_fixed_size_list(arr.type) or pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type):
+        n = len(arr)
+        values = np.asarray(arr.flatten().to_numpy(zero_copy_only=False))
+        return values.reshape(n, -1) if n else values.reshape(0, 0)
+    return np.asarray(arr.to_numpy(zero_copy_only=False))
+
+
+@dataclass
+class Source:
+    """An opened LeRobot dataset plus the feature mapping the pipeline reads it through."""
+
+    root: Path
+    repo_id: str
+    revision: str | None
+    meta: object  # lerobot.datasets.dataset_metadata.LeRobotDatasetMetadata
+    mapping: FeatureMapping = field(default_factory=lambda: load_mapping(None))
+
+    # -- metadata ---------------------------------------------------------------------------------
+    @property
+    def fps(self) -> int:
+        return int(self.meta.fps)
+
+    @property
+    def features(self) -> dict[str, dict]:
+        return dict(self.meta.features)
+
+    @property
+    def info(self) -> dict:
+        return dict(self.meta.info)
+
+    @property
+    def codebase_version(self) -> str:
+        return str(self.meta.info.get("codebase_version", ""))
+
+    @property
+    def robot_type(self) -> str | None:
+        return self.meta.robot_type
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.meta.total_frames)
+
+    @property
+    def num_episodes(self) -> int:
+        return int(self.meta.total_episodes)
+
+    @property
+    def image_keys(self) -> list[str]:
+        return [k for k, ft in self.features.items() if ft.get("dtype") in ("image", "video")]
+
+    @property
+    def video_keys(self) -> list[str]:
+        return list(self.meta.video_keys)
+
+    @cached_property
+    def episodes(self) -> pd.DataFrame:
+        """One row per episode, from ``meta/episodes`` only (O(episodes), no frame scan)."""
+        eps = self.meta.episodes
+        if eps is None or len(eps) == 0:
+            raise DataError(f"{self.root}: dataset has no episodes (meta/episodes is empty)")
+        cols = ["episode_index", "tasks", "length", "dataset_from_index", "dataset_to_index"]
+        cols += [c for c in ("data/chunk_index", "data/file_index") if c in eps.column_names]
+        df = eps.select_columns(cols).to_pandas()
+        df = df.rename(columns={"dataset_from_index": "from_index", "dataset_to_index": "to_index"})
+        df["tasks"] = df["tasks"].map(lambda t: [str(x) for x in t] if t is not None else [])
+        df["task"] = df["tasks"].map(lambda t: t[0] if t else "")
+        df = df.sort_values("episode_index").reset_index(drop=True)
+        front = ["episode_index", "task", "tasks", "length", "from_index", "to_index"]
+        return df[front + [c for c in df.columns if c not in front]]
+
+    @property
+    def tasks(self) -> list[str]:
+        return [str(t) for t in self.meta.tasks.index]
+
+    def extra_meta(self, name: str) -> dict | None:
+        """A JSON sidecar in ``meta/`` (e.g. ``hsr_sim.json``, ``skills.json``) if present."""
+        p = self.root / "meta" / name
+        return json.loads(p.read_text()) if p.exists() else None
+
+    # -- mapping ----------------------------------------------------------------------------------
+    def keys(self, canonical: str) -> list[str]:
+        keys = self.mapping.get(canonical)
+        if not keys and canonical in self.features:
+            keys = [canonical]
+        if not keys:
+            raise DataError(f"{self.root}: no feature mapped to '{canonical}' (mapping '{self.mapping.name}')")
+        for k in keys:
+            if k not in self.features and k not in INDEX_COLUMNS:
+                raise DataError(f"{self.root}: feature '{k}' (for '{canonical}') not in dataset")
+        return keys
+
+    def key(self, canonical: str) -> str:
+        return self.keys(canonical)[0]
+
+    def dim(self, canonical: str) -> int:
+        return int(sum(int(np.prod(self.features[k]["shape"])) for k in self.keys(canonical)))
+
+    # -- data -------------------------------------------------------------------------------------
+    def data_files(self, episodes: Sequence[int] | None = None) -> list[Path]:
+        """Parquet files holding ``episodes`` (all files when None)."""
+        if episodes is not None and "data/chunk_index" in self.episodes.columns:
+            sel = self.episodes[self.episodes["episode_index"].isin(list(episodes))]
+            pairs = sorted(set(zip(sel["data/chunk_index"], sel["data/file_index"], strict=True)))
+            return [
+                self.root / self.meta.data_path.format(chunk_index=int(c), file_index=int(f)) for c, f in pairs
+            ]
+        files = sorted((self.root / "data").rglob("*.parquet"))
+        if not files:
+            raise DataError(f"{self.root}/data: no parquet files")
+        return files
+
+    def _columns_for(self, names: Sequence[str]) -> tuple[list[str], dict[str, list[str]]]:
+        wanted: dict[str, list[str]] = {}
+        for n in names:
+            wanted[n] = [n] if n in INDEX_COLUMNS else self.keys(n)
+        cols = sorted({c for ks in wanted.values() for c in ks} | {"index", "episode_index", "frame_index"})
+        for c in cols:
+            if c in self.features and self.features[c].get("dtype") in ("image", "video"):
+                raise DataError(f"{self.root}: '{c}' is a camera feature; read it with .lerobot()")
+        return cols, wanted
+
+    def _assemble(self, table: pa.Table, wanted: dict[str, list[str]]) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        for name, ks in wanted.items():
+            parts = [_to_numpy(table.column(k)) for k in ks]
+            parts = [p.reshape(len(p), -1) if p.ndim == 1 and name not in INDEX_COLUMNS else p for p in parts]
+            out[name] = np.concatenate(parts, axis=-1) if len(parts) > 1 else parts[0]
+        for c in ("index", "episode_index", "frame_index"):
+            out.setdefault(c, _to_numpy(table.column(c)).astype(np.int64))
+        return out
+
+    def read_lowdim(
+        self, names: Sequence[str] = ("state", "action"), episodes: Sequence[int] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Canonical low-dim features for ``episodes`` (all when None), frames in global order.
+
+        Also returns ``index`` (global frame), ``episode_index`` and ``frame_index`` arrays.
+        """
+        cols, wanted = self._columns_for(names)
+        tables = []
+        for f in self.data_files(episodes):
+            t = pq.read_table(f, columns=cols, memory_map=True)
+            if episodes is not None:
+                t = t.filter(pc.is_in(t.column("episode_index"), value_set=pa.array(list(episodes), pa.int64())))
+            tables.append(t)
+        table = pa.concat_tables(tables) if tables else pa.table({c: [] for c in cols})
+        if table.num_rows:
+            table = table.sort_by("index")
+        return self._assemble(table, wanted)
+
+    def iter_lowdim(
+        self, names: Sequence[str] = ("state", "action"), batch_frames: int = 65536
+    ) -> Iterator[dict[str, np.ndarray]]:
+        """Stream low-dim features in batches of at most ``batch_frames`` (bounded memory)."""
+        cols, wanted = self._columns_for(names)
+        for f in self.data_files():
+            pf = pq.ParquetFile(f, memory_map=True)
+            for batch in pf.iter_batches(batch_size=batch_frames, columns=cols):
+                yield self._assemble(pa.Table.from_batches([batch]), wanted)
+
+    def lerobot(self, episodes: Sequence[int] | None = None, **kwargs):
+        """A ``LeRobotDataset`` over the same root (decodes images / video)."""
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        return LeRobotDataset(
+            self.repo_id, root=self.root, revision=self.revision,
+            episodes=list(episodes) if episodes is not None else None, **kwargs,
+        )
+
+    def describe(self) -> dict:
+        """What ``hsr-curate info`` prints."""
+        return {
+            "root": str(self.root),
+            "repo_id": self.repo_id,
+            "revision": self.revision,
+            "codebase_version": self.codebase_version,
+            "robot_type": self.robot_type,
+            "fps": self.fps,
+            "episodes": self.num_episodes,
+            "frames": self.num_frames,
+            "tasks": int(self.meta.total_tasks),
+            "features": {
+                k: {"dtype": ft.get("dtype"), "shape": list(ft.get("shape") or [])} for k, ft in self.features.items()
+            },
+            "mapping": self.mapping.name,
+        }
+
+
+def _is_local_ref(ref: str) -> bool:
+    return ref.startswith(("/", "./", "../", "~")) or Path(ref).expanduser().exists() or not _REPO_ID.match(ref)
+
+
+def open_dataset(
+    ref: str | Path,
+    revision: str | None = None,
+    mapping: str | dict | FeatureMapping | None = None,
+    repo_id: str | None = None,
+) -> Source:
+    """Open a prior or target from a local root (offline) or a Hub repo id (+ revision).
+
+    A local root is read without any network access. A repo id goes through lerobot's metadata
+    loader, which downloads the metadata (and fails clearly offline).
+    """
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    ref_s = str(ref)
+    if _is_local_ref(ref_s):
+        root = Path(ref_s).expanduser()
+        if not root.exists():
+            raise DataError(f"{root}: dataset root does not exist")
+        if not (root / "meta" / "info.json").is_file():
+            raise DataError(f"{root}: not a LeRobot dataset (meta/info.json missing)")
+        rid = repo_id or f"local/{root.resolve().name}"
+        try:
+            meta = LeRobotDatasetMetadata(rid, root=root, revision=revision)
+        except Exception as e:  # noqa: BLE001 - surface lerobot's reason on one line
+            raise DataError(f"{root}: cannot read LeRobot metadata ({e.__class__.__name__}: {e})") from e
+    else:
+        rid = ref_s
+        try:
+            meta = LeRobotDatasetMetadata(rid, revision=revision)
+        except Exception as e:  # noqa: BLE001
+            raise DataError(
+                f"{rid}: cannot open Hub dataset (revision {revision or 'main'}): {e.__class__.__name__}: {e}"
+            ) from e
+        root = Path(meta.root)
+    m = load_mapping(mapping, meta.features)
+    src = Source(root=root, repo_id=rid, revision=revision, meta=meta, mapping=m)
+    return src

@@ -1,0 +1,32 @@
+"""Test helpers shipped with the package (used by our tests and handy for users' own).
+
+``invoke`` runs the CLI in-process — importing torch + lerobot costs 10+ s per subprocess on a
+2-core machine, so tests call verbs here and keep real subprocess runs for the console script itself.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from dataclasses import dataclass
+
+
+@dataclass
+class CliResult:
+    exit_code: int
+    stdout: str
+    stderr: str
+
+
+def invoke(*args: str) -> CliResult:
+    """Run ``hsr-curate ARGS`` in this process; return exit code and captured output."""
+    from hsr_curate.cli import main
+
+    o, e = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(o), contextlib.redirect_stderr(e):
+        try:
+            main(list(args))
+        except SystemExit as ex:
+            code = ex.code if isinstance(ex.code, int) else (0 if ex.code is None else 1)
+    return CliResult(code, o.getvalue(), e.getvalue())
