@@ -104,6 +104,7 @@ class RetrieveConfig(StageConfig):
     vae_max_train_frames: int = Field(default=500_000, ge=1)  # subsample of the prior the VAE trains on
     budget_frames: int | None = Field(default=None, ge=1)  # br/iwr/strap; None: HSR's frame count
     min_similarity: float = 0.25  # a plan subtask under this best cosine "matches nothing"
+    skill_gate: bool = True  # restrict each subtask to its skill's episodes when the plan names skills
     embedder: EmbedderConfig = Field(default_factory=EmbedderConfig)
 
 
@@ -128,6 +129,55 @@ class TrainConfig(StageConfig):
     temporal_ensemble: float | None = None  # ACT-style ensembling coefficient; None: open-loop
     pretrained: str | None = None  # checkpoint dir to start from (bundled) or lerobot pretrained path
     lerobot_overrides: dict[str, Any] = Field(default_factory=dict)  # extra lerobot policy-config fields
+
+
+BASELINE_METHODS = ("bc", "random", "all", "language", "br", "iwr", "strap")
+ALL_METHODS = (*BASELINE_METHODS, "hsr")
+
+
+class BenchConfig(StageConfig):
+    """The paper's experiment on the embedded benchmark (every method x target x seed).
+
+    ``preset`` picks documented sizes (:data:`BENCH_PRESETS`); explicit keys override it.
+    """
+
+    section: str = Field(default="bench", exclude=True, repr=False)
+    suite: str = "targets"
+    tasks: list[str] | None = None  # None: every task of the suite
+    methods: list[str] = Field(default_factory=lambda: list(ALL_METHODS))
+    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2])
+    episodes: int = Field(default=50, ge=1)  # evaluation rollouts per task and seed
+    prior_episodes_per_task: int = Field(default=20, ge=2)
+    target_demos: int = Field(default=PAPER_TARGET_DEMOS, ge=1)
+    image_size: int = 64
+    data_seed: int = DEFAULT_SEED
+    workers: int = 1
+    score_steps: int = 1500
+    pretrain_steps: int = 1500
+    finetune_steps: int = 1500
+    batch_size: int = 64
+    planner: Literal["openai", "local", "rules"] = "rules"
+    ablations: bool = False
+    max_targets: int | None = None  # keep only the first N targets of the suite
+    prior: Path | None = None  # use an existing prior dataset instead of generating one
+
+
+BENCH_PRESETS: dict[str, dict[str, Any]] = {
+    # `make demo`: the whole pipeline on 2 cores in about 20 minutes.
+    "demo": {
+        "tasks": None,
+        "methods": ["bc", "language", "br", "hsr"],
+        "seeds": [0],
+        "episodes": 10,
+        "prior_episodes_per_task": 6,
+        "score_steps": 300,
+        "pretrain_steps": 600,
+        "finetune_steps": 600,
+        "max_targets": 3,
+    },
+    # the documented full run (hours on 2 cores; minutes on a GPU machine)
+    "full": {"seeds": [0, 1, 2], "episodes": 50, "prior_episodes_per_task": 20},
+}
 
 
 C = TypeVar("C", bound=StageConfig)

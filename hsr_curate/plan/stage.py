@@ -1,0 +1,110 @@
+"""The ``plan`` stage: a target instruction (+ a skills dir) in, PLAN.json out.
+
+Modes follow the paper's decomposition ablation: ``llm`` (no skills in the prompt, no confidence),
+``llm+skills`` (skills in the prompt, no confidence), ``hsr`` (skills in the prompt and
+Score = S_sem · Π C), and a human plan read from a file.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from hsr_curate.cache import stable_hash
+from hsr_curate.config import PlanConfig
+from hsr_curate.console import warn
+from hsr_curate.errors import ConfigError, DataError, HsrError
+from hsr_curate.fsutil import check_writable, write_text_atomic
+from hsr_curate.plan.backends import LLMPlanner, LocalChatClient, OpenAIChatClient, Planner
+from hsr_curate.plan.parsing import RawPlan, parse_plans
+from hsr_curate.plan.rules import RulesPlanner
+from hsr_curate.plan.scoring import MODES, score_plans
+
+SCHEMA_VERSION = 1
+
+
+def make_planner(cfg: PlanConfig, skillset=None) -> Planner:
+    if cfg.planner == "rules":
+        return RulesPlanner(skillset if cfg.mode != "llm" else None)
+    if cfg.planner == "openai":
+        client = OpenAIChatClient(
+            cfg.base_url, cfg.model, cfg.api_key_env, cfg.timeout_s, cfg.retries, cfg.temperature, cfg.seed
+        )
+        return LLMPlanner(client, "openai")
+    if cfg.planner == "local":
+        return LLMPlanner(LocalChatClient(cfg.model, cfg.temperature, cfg.seed), "local")
+    raise ConfigError(f"planner: unknown backend '{cfg.planner}'")
+
+
+def read_human_plan(path: str | Path) -> list[str]:
+    """A JSON or YAML list of subtask strings (or any shape :func:`parse_plans` accepts)."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: human plan file not found")
+    try:
+        obj = yaml.safe_load(p.read_text())  # YAML is a superset of JSON
+    except yaml.YAMLError as e:
+        raise DataError(f"{p}: not valid JSON/YAML ({e.__class__.__name__})") from e
+    plans, rejected = parse_plans(obj)
+    if not plans:
+        raise DataError(f"{p}: no subtasks found ({rejected[0]['reason'] if rejected else 'empty'})")
+    return plans[0].subtasks
+
+
+def plan_instruction(
+    instruction: str,
+    cfg: PlanConfig,
+    skillset=None,
+    planner: Planner | None = None,
+    human_plan: list[str] | None = None,
+) -> dict:
+    """Build the PLAN.json document (does not write it)."""
+    if not instruction or not instruction.strip():
+        raise HsrError("plan: the instruction is empty")
+    if cfg.mode not in MODES:
+        raise ConfigError(f"mode: unknown '{cfg.mode}' (expected one of {', '.join(MODES)})")
+    if cfg.mode != "llm" and skillset is None and human_plan is None:
+        raise HsrError(f"mode '{cfg.mode}' needs --skills SKILLS_DIR (or use --mode llm)")
+    use_conf = cfg.mode == "hsr"
+    unscored = bool(skillset is not None and use_conf and not skillset.scored)
+    if unscored:
+        warn("skills dir has no confidences (run `hsr-curate score`): C(s) = 1 for every skill")
+    if human_plan is not None:
+        name, model, phash, rejected = "human", None, stable_hash(human_plan), []
+        raw = [RawPlan(list(human_plan), 1.0, 0)]
+    else:
+        planner = planner or make_planner(cfg, skillset)
+        skills_in_prompt = skillset.skills if (skillset is not None and cfg.mode != "llm") else None
+        prop = planner.propose(instruction.strip(), cfg.candidates, skills_in_prompt)
+        name, model, phash, rejected, raw = (
+            planner.name,
+            planner.model,
+            prop.prompt_hash,
+            prop.rejected,
+            prop.plans,
+        )
+        if any("fallback" in p.repairs for p in raw):
+            warn(f"planner '{name}' returned no usable plan; using the instruction undecomposed")
+    candidates = score_plans(raw, skillset, use_confidence=use_conf)
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "instruction": instruction.strip(),
+        "chosen": candidates[0],
+        "candidates": candidates,
+        "planner": name,
+        "model": model,
+        "prompt_hash": phash,
+        "mode": "human" if human_plan is not None else cfg.mode,
+        "unscored_skills": unscored,
+        "skills_dir": str(skillset.root) if skillset is not None and skillset.root else None,
+        "rejected": rejected,
+    }
+
+
+def write_plan(doc: dict, out: str | Path, overwrite: bool = False) -> Path:
+    out = Path(out)
+    check_writable(out, overwrite)
+    write_text_atomic(out, json.dumps(doc, indent=2) + "\n")
+    return out

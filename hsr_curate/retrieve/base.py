@@ -1,0 +1,204 @@
+"""The one protocol every retrieval method implements, and the context they share.
+
+A method only *selects*: it turns a :class:`RetrievalContext` (prior, target demos, plan subtasks,
+config) into a :class:`Selection` (manifest rows per stage). Writing datasets, cards and summaries
+is the pipeline's job and identical for every method, so HSR and the baselines produce the same
+artifact set and differ only in what they pick. Expensive shared inputs (the behaviour encoder,
+latents, instruction embeddings) are computed lazily once per context and reused by all methods.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import pandas as pd
+
+from hsr_curate.config import RetrieveConfig
+from hsr_curate.data import Source
+from hsr_curate.errors import HsrError
+
+MANIFEST_COLUMNS = [
+    "episode_index",  # in the source prior
+    "from_frame",  # episode-local, inclusive
+    "to_frame",  # episode-local, exclusive
+    "stage",  # lang | rerank
+    "subtask",  # the query (plan subtask or full instruction) this row is attributed to; "" when none
+    "subtask_index",  # its index in retrieval.json "queries"; -1 when none
+    "score",
+    "weight",  # importance weight (iwr); 1.0 for methods without weights
+    "source",
+    "source_revision",
+    "task",  # the prior episode's instruction (lets reports run without the prior)
+    "subtasks",  # every query that retrieved this row ("0,2"), for per-subtask attribution
+]
+
+
+@dataclass
+class Selection:
+    """What a method picked: manifest rows (see ``MANIFEST_COLUMNS``) plus method-specific facts."""
+
+    rows: pd.DataFrame
+    stats: dict = field(default_factory=dict)
+
+    def stage(self, name: str) -> pd.DataFrame:
+        return self.rows[self.rows["stage"] == name]
+
+    @property
+    def stages(self) -> list[str]:
+        return [s for s in ("lang", "rerank") if (self.rows["stage"] == s).any()]
+
+
+@dataclass
+class TargetDemos:
+    """The target task's demonstrations, low-dim only."""
+
+    task: str
+    episodes: list[int]
+    state: np.ndarray
+    action: np.ndarray
+    episode_index: np.ndarray
+    frame_index: np.ndarray
+
+
+@dataclass
+class RetrievalContext:
+    """Inputs of one retrieval (one target task) plus lazily computed shared features."""
+
+    prior: Source
+    target: Source
+    demos: TargetDemos
+    cfg: RetrieveConfig
+    subtasks: list[str] = field(default_factory=list)  # the chosen plan's subtask instructions
+    plan: dict | None = None
+    subtask_skills: list[int | None] = field(default_factory=list)  # the plan's skill_index per subtask
+    episode_skills: pd.DataFrame | None = None  # episode_skills.parquet of the plan's skills dir
+
+    # -- queries --------------------------------------------------------------------------------
+    def queries(self, decompose: bool | None = None) -> list[str]:
+        """Language queries: the plan's subtasks, or the full target instruction."""
+        decompose = self.cfg.decompose if decompose is None else decompose
+        if not decompose:
+            return [self.demos.task]
+        if not self.subtasks:
+            raise HsrError(
+                "--plan: this method decomposes the target and needs a PLAN.json (or --no-decompose)"
+            )
+        return list(self.subtasks)
+
+    def gates(self, queries: list[str]) -> list[np.ndarray | None] | None:
+        """Per query, the mask of prior episodes in its plan skill (None: no skill gating).
+
+        Only when the queries are the plan's subtasks, the plan names a skill per subtask and its
+        skills dir's ``episode_skills.parquet`` is available (``skill_gate`` on).
+        """
+        if not (self.cfg.skill_gate and self.episode_skills is not None and queries == self.subtasks):
+            return None
+        sk = self.episode_skills.set_index("episode_index")["skill_index"]
+        ep_skill = sk.reindex(self.prior_episodes["episode_index"].to_numpy()).to_numpy()
+        out: list[np.ndarray | None] = []
+        for s in self.subtask_skills:
+            out.append(None if s is None or s < 0 else ep_skill == s)
+        return out
+
+    # -- shared features (computed once per context) --------------------------------------------
+    @cached_property
+    def embedder(self):
+        from hsr_curate.text import TextEmbedder, get_embedder
+
+        e = self.cfg.embedder
+        if e.cache_dir is None and e.batch_size == 256:
+            return get_embedder(e.model)
+        return TextEmbedder(e.model, cache_dir=e.cache_dir, batch_size=e.batch_size)
+
+    @cached_property
+    def encoder(self):
+        from hsr_curate.retrieve.behavior import get_encoder
+
+        return get_encoder(self.prior, self.cfg)
+
+    @cached_property
+    def target_latents(self) -> np.ndarray:
+        from hsr_curate.retrieve.behavior import behavior_features
+
+        return self.encoder.transform(behavior_features(self.demos.state, self.demos.action))
+
+    @cached_property
+    def prior_latents(self):
+        """Latents of every prior frame, streamed in batches (bounded memory at 10M frames)."""
+        from hsr_curate.retrieve.behavior import encode_source
+
+        return encode_source(self.prior, self.encoder)
+
+    def latents_for(self, episodes: list[int]):
+        from hsr_curate.retrieve.behavior import encode_source
+
+        if "prior_latents" in self.__dict__:  # already have everything: slice instead of re-reading
+            lat = self.prior_latents
+            keep = np.isin(lat.episode_index, np.asarray(episodes, dtype=np.int64))
+            return lat.take(keep)
+        return encode_source(self.prior, self.encoder, episodes=episodes)
+
+    @property
+    def prior_episodes(self) -> pd.DataFrame:
+        return self.prior.episodes
+
+
+@runtime_checkable
+class RetrievalMethod(Protocol):
+    """HSR and every baseline. ``decomposes``: whether the method reads the plan's subtasks."""
+
+    name: str
+    decomposes: bool
+    two_stage: bool
+
+    def select(self, ctx: RetrievalContext) -> Selection: ...
+
+
+def empty_rows() -> pd.DataFrame:
+    return pd.DataFrame({c: pd.Series(dtype=_DTYPES[c]) for c in MANIFEST_COLUMNS})
+
+
+_DTYPES = {
+    "episode_index": "int64",
+    "from_frame": "int64",
+    "to_frame": "int64",
+    "stage": "object",
+    "subtask": "object",
+    "subtask_index": "int64",
+    "score": "float64",
+    "weight": "float64",
+    "source": "object",
+    "source_revision": "object",
+    "task": "object",
+    "subtasks": "object",
+}
+
+
+def finish_rows(df: pd.DataFrame, ctx: RetrievalContext, queries: list[str]) -> pd.DataFrame:
+    """Fill the common columns (source, task, subtask text, defaults) and fix dtypes/order.
+
+    Methods emit ``subtask`` as an index into ``queries``; here it becomes ``subtask_index`` plus
+    the instruction text in ``subtask``.
+    """
+    df = df.copy()
+    eps = ctx.prior_episodes.set_index("episode_index")
+    df["source"] = ctx.prior.repo_id
+    df["source_revision"] = ctx.prior.revision
+    df["task"] = eps.loc[df["episode_index"].to_numpy(), "task"].to_numpy() if len(df) else []
+    idx = df["subtask"].fillna(-1).astype(np.int64) if "subtask" in df else pd.Series(-1, index=df.index)
+    df["subtask_index"] = idx
+    df["subtask"] = [queries[i] if 0 <= i < len(queries) else "" for i in idx]
+    for c, default in (("score", np.nan), ("weight", 1.0)):
+        if c not in df:
+            df[c] = default
+    if "subtasks" not in df:
+        df["subtasks"] = None
+    df["subtasks"] = [
+        s if isinstance(s, str) else ("" if int(t) < 0 else str(int(t)))
+        for s, t in zip(df["subtasks"], df["subtask_index"], strict=True)
+    ]
+    df = df[MANIFEST_COLUMNS].astype(_DTYPES)
+    return df.sort_values(["stage", "episode_index", "from_frame"]).reset_index(drop=True)

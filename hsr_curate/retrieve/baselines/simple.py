@@ -1,0 +1,47 @@
+"""Episode-level baselines: Random, All and Language (paper Table I).
+
+- ``random``: ``random_fraction`` (10%) of the prior's episodes, drawn with ``--seed``.
+- ``all``: the whole prior (its budget is the prior).
+- ``language``: top-M episodes by cosine to the *full* target instruction (no decomposition), the
+  same language stage HSR runs per subtask; ``--plan`` is accepted and ignored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hsr_curate.retrieve.base import RetrievalContext, Selection
+from hsr_curate.retrieve.frames import episode_rows, resolve_count
+from hsr_curate.retrieve.hsr import language_rows
+
+
+class RandomEpisodes:
+    name = "random"
+    decomposes = False
+    two_stage = False
+
+    def select(self, ctx: RetrievalContext) -> Selection:
+        eps = ctx.prior_episodes
+        k = resolve_count(ctx.cfg.random_fraction, len(eps), "random_fraction")
+        pick = np.sort(np.random.default_rng(ctx.cfg.seed).choice(len(eps), size=k, replace=False))
+        rows = episode_rows(eps.iloc[pick], "lang")
+        return Selection(rows, {"fraction": ctx.cfg.random_fraction, "seed": ctx.cfg.seed})
+
+
+class AllEpisodes:
+    name = "all"
+    decomposes = False
+    two_stage = False
+
+    def select(self, ctx: RetrievalContext) -> Selection:
+        return Selection(episode_rows(ctx.prior_episodes, "lang"), {})
+
+
+class LanguageOnly:
+    name = "language"
+    decomposes = False
+    two_stage = False
+
+    def select(self, ctx: RetrievalContext) -> Selection:
+        rows, stats = language_rows(ctx, [ctx.demos.task])
+        return Selection(rows, stats)

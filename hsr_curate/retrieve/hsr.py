@@ -1,0 +1,89 @@
+"""HSR hybrid retrieval (paper §IV-B): language stage over plan subtasks, then behaviour rerank.
+
+D_lang = ∪_subtasks top-M prior episodes by instruction cosine (within the subtask's skill when the
+plan grounds subtasks in a skill set: PLAN.json ``skills_dir`` + ``skill_index``, whose
+``episode_skills.parquet`` says which prior episodes belong to each skill — sentence embeddings
+alone put "open" and "close the drawer" at cosine ~0.9); D_rerank = the top F% of D_lang's
+frames by s(f) = max_j −‖z_f − z_j^target‖₂ in the behaviour VAE's latent. ``--no-decompose``
+queries with the full target instruction instead of the subtasks; ``--no-rerank`` stops at D_lang.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from hsr_curate.errors import HsrError
+from hsr_curate.retrieve.base import RetrievalContext, Selection
+from hsr_curate.retrieve.behavior import nearest_target_score
+from hsr_curate.retrieve.frames import episode_rows, frame_rows, keep_count, n_frames, top_k
+from hsr_curate.retrieve.language import language_stage
+
+
+def language_rows(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFrame, dict]:
+    """Stage ``lang`` rows (whole episodes) and the per-query facts for ``retrieval.json``."""
+    lang, per_query = language_stage(
+        ctx.prior_episodes,
+        queries,
+        ctx.cfg.top_episodes,
+        ctx.embedder,
+        ctx.cfg.min_similarity,
+        gates=ctx.gates(queries),
+    )
+    if lang.empty:
+        raise HsrError(
+            "--plan: no subtask (nor the instruction) matches any prior episode; nothing to retrieve"
+        )
+    rows = episode_rows(lang, "lang", subtask=lang["subtask"].to_numpy(), score=lang["score"].to_numpy())
+    rows["subtasks"] = lang["subtasks"].to_numpy()
+    return rows, {"queries": queries, "per_query": per_query}
+
+
+def rerank_rows(ctx: RetrievalContext, lang: pd.DataFrame) -> pd.DataFrame:
+    """Top F% of ``lang``'s frames by behaviour similarity to the target demos, as segments."""
+    lat = ctx.latents_for(lang["episode_index"].tolist())
+    scores = nearest_target_score(lat.z, ctx.target_latents)
+    keep = top_k(scores, keep_count(ctx.cfg.keep_frames, len(lat)))
+    sub_of = pd.Series(lang["subtask"].to_numpy(), index=lang["episode_index"].to_numpy())
+    ep = lat.episode_index[keep]
+    return frame_rows(ep, lat.frame_index[keep], scores[keep], "rerank", subtask=sub_of.loc[ep].to_numpy())
+
+
+class HSR:
+    """The paper's method. Decomposes via the plan; two stages unless ``--no-rerank``."""
+
+    name = "hsr"
+    decomposes = True
+    two_stage = True
+
+    def select(self, ctx: RetrievalContext) -> Selection:
+        lang, stats = language_rows(ctx, ctx.queries())
+        parts = [lang]
+        if ctx.cfg.rerank:
+            parts.append(rerank_rows(ctx, lang))
+        stats.update(decompose=ctx.cfg.decompose, rerank=ctx.cfg.rerank)
+        return Selection(pd.concat(parts, ignore_index=True), stats)
+
+
+def hsr_frame_budget(ctx: RetrievalContext) -> tuple[int, str]:
+    """Frames HSR would keep on this target (``budget_frames`` overrides): the frame baselines' budget.
+
+    Computed from HSR's language stage alone (cheap): ``round(F × |D_lang| frames)``, with the plan's
+    subtasks when there is a plan, else the full instruction.
+    """
+    if ctx.cfg.budget_frames:
+        return int(ctx.cfg.budget_frames), "budget_frames"
+    queries = ctx.subtasks if ctx.subtasks and ctx.cfg.decompose else [ctx.demos.task]
+    lang, _ = language_stage(
+        ctx.prior_episodes,
+        queries,
+        ctx.cfg.top_episodes,
+        ctx.embedder,
+        ctx.cfg.min_similarity,
+        gates=ctx.gates(queries),
+    )
+    if lang.empty:
+        lang_frames = int(round(np.mean(ctx.prior_episodes["length"]) * len(queries)))
+    else:
+        lang_frames = n_frames(episode_rows(lang))
+    return keep_count(ctx.cfg.keep_frames, lang_frames), "hsr"

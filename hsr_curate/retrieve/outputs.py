@@ -1,0 +1,179 @@
+"""The artifact set every method writes: subsets, manifest, ``retrieval.json``, dataset cards.
+
+Identical for HSR and the baselines, so results differ only in what was selected. Subsets are new
+LeRobot v3 datasets written by :mod:`hsr_curate.data.writer` (whole episodes via
+``write_episodes``, frame ranges via ``write_segments``); ``--no-copy`` writes the manifest and
+summary only, for priors too large to copy.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+import pandas as pd
+
+from hsr_curate import __version__
+from hsr_curate.console import dumps
+from hsr_curate.data import Segment
+from hsr_curate.retrieve.base import RetrievalContext, Selection
+from hsr_curate.retrieve.frames import n_frames
+
+CARDS_DIR = Path(__file__).resolve().parent.parent / "cards"
+SUBSET_DIRS = {"lang": "d_lang", "rerank": "d_rerank"}
+
+
+def task_histogram(rows: pd.DataFrame) -> list[dict]:
+    """Frames per prior task, largest first (the card's and the report's histogram)."""
+    if rows.empty:
+        return []
+    frames = (rows["to_frame"] - rows["from_frame"]).groupby(rows["task"]).sum().sort_values(ascending=False)
+    total = int(frames.sum())
+    return [{"task": t, "frames": int(f), "share": float(f) / total} for t, f in frames.items()]
+
+
+def stage_counts(rows: pd.DataFrame, prior_frames: int) -> dict:
+    f = n_frames(rows)
+    return {
+        "segments": len(rows),
+        "episodes": int(rows["episode_index"].nunique()),
+        "frames": f,
+        "prior_fraction": f / max(1, prior_frames),
+    }
+
+
+def per_subtask_counts(rows: pd.DataFrame, queries: list[str]) -> list[dict]:
+    """Frames and rows attributed to each query (best-match attribution)."""
+    out = []
+    lengths = rows["to_frame"] - rows["from_frame"]
+    for q, text in enumerate(queries):
+        mask = rows["subtask_index"] == q
+        out.append(
+            {"subtask": q, "instruction": text, "rows": int(mask.sum()), "frames": int(lengths[mask].sum())}
+        )
+    return out
+
+
+def summary(ctx: RetrievalContext, method, sel: Selection, rows: pd.DataFrame, parameters: dict) -> dict:
+    prior_frames = int(ctx.prior_episodes["length"].sum())
+    queries = sel.stats.get("queries", [])
+    stages = {}
+    for stage in sel.stages:
+        r = rows[rows["stage"] == stage]
+        stages[stage] = {
+            **stage_counts(r, prior_frames),
+            "dir": SUBSET_DIRS[stage],
+            "per_subtask": per_subtask_counts(r, queries) if queries else [],
+            "histogram": task_histogram(r),
+        }
+    return {
+        "schema_version": 1,
+        "method": method.name,
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "version": __version__,
+        "prior": {
+            "root": str(ctx.prior.root),
+            "repo_id": ctx.prior.repo_id,
+            "revision": ctx.prior.revision,
+            "episodes": len(ctx.prior_episodes),
+            "frames": prior_frames,
+            "fps": ctx.prior.fps,
+        },
+        "target": {
+            "root": str(ctx.target.root),
+            "repo_id": ctx.target.repo_id,
+            "task": ctx.demos.task,
+            "episodes": ctx.demos.episodes,
+            "frames": len(ctx.demos.state),
+        },
+        "plan": {
+            "path": str(ctx.plan.get("_path")) if ctx.plan else None,
+            "subtasks": ctx.subtasks if method.decomposes else [],
+            "used": bool(method.decomposes and ctx.cfg.decompose and ctx.subtasks),
+        },
+        "parameters": parameters,
+        "stages": stages,
+        "final_stage": sel.stages[-1] if sel.stages else None,
+        "method_stats": {k: v for k, v in sel.stats.items() if k != "queries"},
+        "queries": queries,
+    }
+
+
+def _render_card(summ: dict, stage: str, method_doc: str) -> str:
+    from jinja2 import Environment, FileSystemLoader, StrictUndefined
+
+    env = Environment(
+        loader=FileSystemLoader(CARDS_DIR), undefined=StrictUndefined, keep_trailing_newline=True
+    )
+    st = summ["stages"][stage]
+    per_query = summ["method_stats"].get("per_query", [])
+    return env.get_template("subset.md.j2").render(
+        license="other",
+        title=f'{summ["method"]} retrieval ({SUBSET_DIRS[stage]}) for "{summ["target"]["task"]}"',
+        description=f"Retrieved from `{summ['prior']['repo_id']}` for target `{summ['target']['repo_id']}`.",
+        method=summ["method"],
+        method_doc=method_doc,
+        stage=stage,
+        prior=summ["prior"],
+        target=summ["target"],
+        plan={**summ["plan"], "per_query": per_query if summ["plan"]["used"] else []},
+        parameters=summ["parameters"],
+        counts=st,
+        histogram=st["histogram"],
+        created=summ["created"],
+        version=summ["version"],
+    )
+
+
+def write_outputs(
+    ctx: RetrievalContext,
+    method,
+    sel: Selection,
+    rows: pd.DataFrame,
+    out: Path,
+    parameters: dict,
+    no_copy: bool,
+) -> dict:
+    """Write everything for one target task into ``out`` (an existing, empty directory)."""
+    summ = summary(ctx, method, sel, rows, parameters)
+    summ["plan"]["path"] = (
+        str(ctx.plan["_path"]) if ctx.plan and "_path" in ctx.plan else summ["plan"]["path"]
+    )
+    doc = (type(method).__doc__ or "").strip().splitlines()
+    method_doc = doc[0] if doc else ""
+    if not no_copy:
+        from hsr_curate.data.writer import write_episodes, write_segments
+
+        for stage in sel.stages:
+            r = rows[rows["stage"] == stage]
+            dest = out / SUBSET_DIRS[stage]
+            repo_id = f"{ctx.prior.repo_id.split('/')[-1]}_{method.name}_{SUBSET_DIRS[stage]}"
+            lengths = ctx.prior_episodes.set_index("episode_index")["length"]
+            whole = (r["from_frame"] == 0).all() and (
+                r["to_frame"].to_numpy() == lengths.loc[r["episode_index"]].to_numpy()
+            ).all()
+            if whole and r["episode_index"].is_unique:
+                write_episodes(
+                    ctx.prior, sorted(int(e) for e in r["episode_index"]), dest, repo_id=f"local/{repo_id}"
+                )
+            else:
+                segs = [
+                    Segment(int(a), int(b), int(c))
+                    for a, b, c in r[["episode_index", "from_frame", "to_frame"]].itertuples(index=False)
+                ]
+                write_segments(ctx.prior, sorted(segs), dest, repo_id=f"local/{repo_id}")
+            (dest / "README.md").write_text(_render_card(summ, stage, method_doc))
+    else:
+        for stage in sel.stages:
+            (out / f"README.{SUBSET_DIRS[stage]}.md").write_text(_render_card(summ, stage, method_doc))
+    _write_manifest(out, rows, summ)
+    (out / "retrieval.json").write_text(dumps(summ))
+    return summ
+
+
+def _write_manifest(out: Path, rows: pd.DataFrame, summ: dict) -> None:
+    from hsr_curate.data.manifest import write_manifest
+
+    write_manifest(
+        out, rows, {k: summ[k] for k in ("method", "prior", "target", "parameters", "final_stage")}
+    )

@@ -1,0 +1,101 @@
+"""``retrieve()``: inputs in, a new retrieval directory out (atomic), for one or every target task."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from hsr_curate.config import RetrieveConfig
+from hsr_curate.console import info
+from hsr_curate.data import open_dataset
+from hsr_curate.fsutil import atomic_dir
+from hsr_curate.retrieve.base import RetrievalContext, finish_rows
+from hsr_curate.retrieve.inputs import (
+    check_compatible,
+    choose_tasks,
+    load_demos,
+    load_episode_skills,
+    load_plan,
+    plan_skills,
+    slug,
+)
+from hsr_curate.retrieve.methods import get_method
+from hsr_curate.retrieve.outputs import write_outputs
+
+PARAMETER_KEYS = (
+    "method",
+    "top_episodes",
+    "keep_frames",
+    "random_fraction",
+    "seed",
+    "decompose",
+    "rerank",
+    "vae_latent",
+    "vae_kl_weight",
+    "vae_epochs",
+    "vae_hidden",
+    "budget_frames",
+    "min_similarity",
+    "skill_gate",
+)
+
+
+def retrieve(
+    prior: str | Path,
+    target: str | Path,
+    out: str | Path,
+    cfg: RetrieveConfig | None = None,
+    plan: Path | None = None,
+    target_task: str | None = None,
+    all_tasks: bool = False,
+    mapping: str | None = None,
+    overwrite: bool = False,
+    prior_revision: str | None = None,
+    skills: Path | None = None,
+) -> dict:
+    """Run ``cfg.method`` and write OUT (one ``OUT/<task-slug>/`` per task with ``all_tasks``).
+
+    Returns ``{"out": ..., "tasks": [retrieval.json summary per task]}``.
+    """
+    cfg = cfg or RetrieveConfig()
+    method = get_method(cfg.method)
+    src_prior = open_dataset(prior, revision=prior_revision, mapping=mapping)
+    src_target = open_dataset(target, mapping=mapping)
+    notes = check_compatible(src_prior, src_target, mapping_given=mapping is not None)
+    tasks = choose_tasks(src_target, target_task, all_tasks)
+    parameters = {k: getattr(cfg, k) for k in PARAMETER_KEYS}
+    parameters["no_copy"] = cfg.no_copy
+    results = []
+    out = Path(out)
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        for task in tasks:
+            t0 = time.perf_counter()
+            # non-decomposing methods ignore the subtasks for selection; br/iwr/strap size budgets by them
+            subtasks, plan_data, plan_path = load_plan(plan, task)
+            skills_dir = skills or (plan_data or {}).get("skills_dir")
+            ep_skills = load_episode_skills(skills_dir, src_prior) if cfg.skill_gate and plan_data else None
+            if plan_data is not None:
+                plan_data = {**plan_data, "_path": str(plan_path)}
+            demos = load_demos(src_target, task)
+            ctx = RetrievalContext(
+                src_prior, src_target, demos, cfg, subtasks, plan_data, plan_skills(plan_data), ep_skills
+            )
+            sel = method.select(ctx)
+            rows = finish_rows(sel.rows, ctx, sel.stats.get("queries", []))
+            t_select = time.perf_counter() - t0
+            dest = tmp / slug(task) if all_tasks else tmp
+            dest.mkdir(parents=True, exist_ok=True)
+            summ = write_outputs(ctx, method, sel, rows, dest, parameters, cfg.no_copy)
+            summ["timing_s"] = {"select": round(t_select, 3), "total": round(time.perf_counter() - t0, 3)}
+            summ["notes"] = notes
+            (dest / "retrieval.json").write_text(_dumps(summ))
+            final = summ["stages"][summ["final_stage"]]
+            info(f"{method.name} '{task}': {final['frames']} frames from {final['episodes']} prior episodes")
+            results.append({**summ, "dir": str(out / dest.relative_to(tmp)) if dest != tmp else str(out)})
+    return {"out": str(out), "tasks": results}
+
+
+def _dumps(obj) -> str:
+    from hsr_curate.console import dumps
+
+    return dumps(obj)

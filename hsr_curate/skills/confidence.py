@@ -1,0 +1,213 @@
+"""Skill confidence C(s) (§IV-A): how reliably can a policy learn a skill from the prior?
+
+The prior is split by episode into train/validation, stratified by skill; a policy is trained on
+the train split; each validation trajectory gets its mean per-step BC loss L_traj. Per skill,
+L_val(s) = mean L_traj over its validation trajectories and H(s) = their mean length. Both are
+min-max normalised across skills (all equal → 0) and C(s) = exp(-alpha·L̃(s) - beta·H̃(s)): hard,
+long skills get low confidence, so the planner prefers decompositions into skills that transfer.
+
+A skill with a single episode cannot be validated without losing its only training example: its
+episode stays in the train split, ``n_val`` is 0, H(s) is that episode's length and L_val(s) is
+imputed as the largest measured L_val (the pessimistic choice). ``score.json`` in the skills dir
+flags it (``imputed``), with the split and every validation loss.
+
+The arithmetic (:func:`split_by_skill`, :func:`confidence_scores`) is pure and tested by hand; the
+trained model is cached by (dataset fingerprint, train split, config), so re-scoring with new
+alpha/beta costs only the loss evaluation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from hsr_curate.cache import cache_root, file_fingerprint, stable_hash
+from hsr_curate.config import ScoreConfig
+from hsr_curate.errors import DataError, HsrError
+from hsr_curate.fsutil import atomic_dir, write_text_atomic
+
+SCORE_FILE = "score.json"
+
+
+@dataclass
+class Split:
+    train: list[int]
+    val: list[int]
+    skill_of: dict[int, int]  # episode -> skill
+    unvalidated: list[int]  # skills with fewer than 2 episodes (no validation episode)
+
+
+def primary_skills(ep_skills: pd.DataFrame) -> dict[int, int]:
+    """Episode → skill; an episode listed under several skills counts for its most similar one."""
+    df = ep_skills.sort_values(["episode_index", "similarity"], ascending=[True, False])
+    df = df.drop_duplicates("episode_index")
+    return {int(e): int(s) for e, s in zip(df["episode_index"], df["skill_index"], strict=True)}
+
+
+def split_by_skill(skill_of: dict[int, int], val_fraction: float, seed: int, k: int | None = None) -> Split:
+    """Per skill with n >= 2 episodes: round(val_fraction·n) clipped to [1, n-1] go to validation."""
+    by_skill: dict[int, list[int]] = {}
+    for ep, s in sorted(skill_of.items()):
+        by_skill.setdefault(s, []).append(ep)
+    skills = range(k) if k is not None else sorted(by_skill)
+    train, val, unvalidated = [], [], []
+    for s in skills:
+        eps = by_skill.get(s, [])
+        if len(eps) < 2:
+            unvalidated.append(int(s))
+            train += eps
+            continue
+        n_val = min(len(eps) - 1, max(1, round(val_fraction * len(eps))))
+        perm = np.random.default_rng([seed, int(s)]).permutation(len(eps))
+        val += [eps[i] for i in perm[:n_val]]
+        train += [eps[i] for i in perm[n_val:]]
+    return Split(sorted(train), sorted(val), dict(skill_of), unvalidated)
+
+
+def _minmax(x: np.ndarray) -> np.ndarray:
+    lo, hi = float(np.min(x)), float(np.max(x))
+    return np.zeros_like(x) if hi - lo <= 1e-12 else (x - lo) / (hi - lo)
+
+
+def confidence_scores(
+    l_val: dict[int, float | None],
+    horizon: dict[int, float],
+    n_val: dict[int, int],
+    alpha: float,
+    beta: float,
+) -> dict[int, dict]:
+    """``{skill: {L_val, H, L_norm, H_norm, C, n_val, imputed}}``; a None L_val is imputed as the max."""
+    skills = sorted(horizon)
+    known = [v for v in l_val.values() if v is not None]
+    fill = max(known) if known else 0.0
+    lv = np.array([l_val.get(s) if l_val.get(s) is not None else fill for s in skills], dtype=np.float64)
+    h = np.array([horizon[s] for s in skills], dtype=np.float64)
+    ln, hn = _minmax(lv), _minmax(h)
+    return {
+        s: {
+            "L_val": float(lv[i]),
+            "H": float(h[i]),
+            "L_norm": float(ln[i]),
+            "H_norm": float(hn[i]),
+            "C": float(math.exp(-alpha * ln[i] - beta * hn[i])),
+            "n_val": int(n_val.get(s, 0)),
+            "imputed": l_val.get(s) is None,
+        }
+        for i, s in enumerate(skills)
+    }
+
+
+def aggregate(
+    split: Split, traj_loss: dict[int, float], lengths: dict[int, int], k: int
+) -> tuple[dict[int, float | None], dict[int, float], dict[int, int]]:
+    """Per skill: mean validation L_traj (None without validation), mean horizon, n_val."""
+    l_val, hor, n_val = {}, {}, {}
+    for s in range(k):
+        v = [e for e in split.val if split.skill_of[e] == s]
+        alle = [e for e, sk in split.skill_of.items() if sk == s]
+        n_val[s] = len(v)
+        l_val[s] = float(np.mean([traj_loss[e] for e in v])) if v else None
+        basis = v or alle
+        hor[s] = float(np.mean([lengths[e] for e in basis])) if basis else 0.0
+    return l_val, hor, n_val
+
+
+# ---- the stage ----------------------------------------------------------------------------------
+def _train_or_load(frames, train_eps: list[int], cfg: ScoreConfig, key: str, show_progress: bool):
+    """The bundled policy trained on the train split: from the cache, or trained and cached."""
+    from hsr_curate.console import progress
+    from hsr_curate.text import get_embedder
+    from hsr_curate.train.policy import BundledConfig, Normalizer, read_checkpoint, save_checkpoint
+    from hsr_curate.train.trainer import FitOptions, Pool, Stage, fit
+
+    done = cache_root() / "score" / key
+    text = get_embedder(None).embed(frames.tasks)
+    if (done / "policy.json").is_file():
+        model, bcfg, norm, _ = read_checkpoint(done)
+        return model, Pool(frames, norm, text, bcfg.chunk), True
+    train_idx = np.flatnonzero(np.isin(frames.episode, train_eps))
+    norm = Normalizer.fit(frames.state[train_idx], frames.action[train_idx])
+    bcfg = BundledConfig(
+        state_dim=frames.state.shape[1],
+        action_dim=frames.action.shape[1],
+        cameras=frames.cameras,
+        text_dim=int(text.shape[1]),
+    )
+    pool = Pool(frames, norm, text, bcfg.chunk)
+    work = done.with_name(done.name + ".partial")
+    opts = FitOptions(batch_size=cfg.batch_size, seed=cfg.seed, save_every=max(1, cfg.steps // 4))
+    with progress() as bar:
+        task = bar.add_task("score: train on the prior's train split", total=cfg.steps, status="")
+        cb = (
+            (lambda s, _t, loss: bar.update(task, completed=s, status=f"loss {loss:.4f}"))
+            if show_progress
+            else None
+        )
+        res = fit(pool, [Stage("score", cfg.steps, [(train_idx, 1.0)])], bcfg, norm, opts, work, on_step=cb)
+    with atomic_dir(done, overwrite=True) as tmp:
+        save_checkpoint(tmp, res.model, bcfg, norm, {"score": {"key": key}})
+    shutil.rmtree(work, ignore_errors=True)
+    return res.model, pool, False
+
+
+def run_score(
+    prior: str | Path, skills_dir: str | Path, cfg: ScoreConfig, show_progress: bool = True
+) -> dict:
+    """Score every skill and write the confidences into ``skills_dir/skills.json``; returns a summary."""
+    from hsr_curate.data import open_dataset
+    from hsr_curate.skills.skillset import EPISODE_SKILLS_FILE, SkillSet, update_confidence
+    from hsr_curate.train.data import load_frames
+    from hsr_curate.train.trainer import per_frame_loss
+
+    if cfg.policy != "bundled":
+        raise HsrError(f"score --policy {cfg.policy}: only the bundled policy is supported for scoring")
+    skills_dir = Path(skills_dir)
+    ss = SkillSet.load(skills_dir)
+    ep_file = skills_dir / EPISODE_SKILLS_FILE
+    if not ep_file.is_file():
+        raise DataError(f"{ep_file}: not found (run `hsr-curate cluster` first)")
+    src = open_dataset(prior)
+    skill_of = primary_skills(pd.read_parquet(ep_file))
+    known = set(src.episodes["episode_index"].astype(int))
+    missing = sorted(set(skill_of) - known)
+    if missing:
+        raise DataError(f"{ep_file}: episode_index {missing[:5]} not in prior {src.root}")
+    bad = sorted({s for s in skill_of.values() if not 0 <= s < ss.k})
+    if bad:
+        raise DataError(f"{ep_file}: skill_index {bad[:5]} not in skills.json (k={ss.k})")
+    split = split_by_skill(skill_of, cfg.val_fraction, cfg.seed, ss.k)
+    if not split.val:
+        raise DataError(f"{ep_file}: no skill has 2 or more episodes, so nothing can be validated")
+    frames = load_frames(src, episodes=sorted(skill_of), use_images=cfg.use_images)
+    train_cfg = cfg.model_dump(mode="json", exclude={"alpha", "beta"})
+    fp = stable_hash(file_fingerprint(src.root / "meta"), file_fingerprint(src.root / "data"))
+    key = stable_hash("score-v1", fp, split.train, train_cfg)
+    model, pool, cached = _train_or_load(frames, split.train, cfg, key, show_progress)
+    val_idx = np.flatnonzero(np.isin(frames.episode, split.val))
+    losses = per_frame_loss(model, pool, val_idx)
+    traj = pd.Series(losses).groupby(frames.episode[val_idx]).mean().to_dict()
+    lengths = src.episodes.set_index("episode_index")["length"].astype(int).to_dict()
+    l_val, hor, n_val = aggregate(split, {int(e): float(v) for e, v in traj.items()}, lengths, ss.k)
+    conf = confidence_scores(l_val, hor, n_val, cfg.alpha, cfg.beta)
+    update_confidence(skills_dir, conf)
+    report = {
+        "prior": str(src.root),
+        "skills_dir": str(skills_dir),
+        "config": cfg.model_dump(mode="json"),
+        "cache_key": key,
+        "reused_finetune": cached,
+        "n_train": len(split.train),
+        "n_val": len(split.val),
+        "unvalidated_skills": split.unvalidated,
+        "val_episodes": split.val,
+        "val_traj_loss": {str(int(e)): float(v) for e, v in traj.items()},
+        "skills": [{"skill_index": s, "name": ss.names[s], **conf[s]} for s in range(ss.k)],
+    }
+    write_text_atomic(skills_dir / SCORE_FILE, json.dumps(report, indent=2) + "\n")
+    return report

@@ -1,0 +1,275 @@
+"""Training modes of §IV-C as data, and the one ``train()`` the CLI and the bench call.
+
+A mode is a list of stages over named datasets (``target``, ``d_lang``, ``d_rerank``):
+
+* ``two-stage``: pretrain on D_lang, then finetune on D_target ∪ D_rerank (or D_target only);
+* ``cotrain``: one stage on D_target ∪ D_retrieved (D_rerank if present, else D_lang);
+* ``bc``: D_target only.
+
+Every mode runs ``pretrain_steps + finetune_steps`` steps in total, so comparisons are fair.
+Whenever target data is mixed with retrieved data, a batch draws ``target_ratio`` of its samples
+from the target (5 demos would otherwise drown in thousands of retrieved frames). Backends (the
+bundled policy here, lerobot policies in :mod:`hsr_curate.train.lerobot_adapter`) receive the
+stage plan and the opened datasets; they do not know which mode produced them.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hsr_curate.cache import file_fingerprint, stable_hash
+from hsr_curate.config import TrainConfig
+from hsr_curate.console import warn
+from hsr_curate.data import Source, open_dataset
+from hsr_curate.errors import DataError, HsrError
+from hsr_curate.fsutil import atomic_dir, check_writable, write_text_atomic
+
+
+@dataclass
+class StagePlan:
+    """``steps`` over a weighted mixture of named datasets."""
+
+    name: str
+    steps: int
+    parts: list[tuple[str, float]]
+
+
+@dataclass
+class RunResult:
+    out: Path
+    mode: str
+    policy: str
+    total_steps: int
+    stages: list[dict] = field(default_factory=list)
+    final_loss: float | None = None
+    seconds: float = 0.0
+    samples_per_s: float = 0.0
+    resumed_from: int | None = None
+    config: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["out"] = str(self.out)
+        return d
+
+
+def plan_stages(config: TrainConfig, available: set[str]) -> list[StagePlan]:
+    """The stage plan for ``config.mode`` given which datasets exist (``target`` always does)."""
+    total = config.pretrain_steps + config.finetune_steps
+    r = config.target_ratio
+    if not 0 < r <= 1:
+        raise HsrError(f"train: target_ratio must be in (0, 1], got {r}")
+    if config.mode == "bc":
+        return [StagePlan("bc", total, [("target", 1.0)])]
+    if config.mode == "cotrain":
+        retrieved = "d_rerank" if "d_rerank" in available else "d_lang"
+        if retrieved not in available:
+            raise HsrError("train --mode cotrain: the retrieval output has neither d_rerank/ nor d_lang/")
+        return [StagePlan("cotrain", total, _mix(r, retrieved))]
+    if "d_lang" not in available:
+        raise HsrError("train --mode two-stage: the retrieval output has no d_lang/ to pretrain on")
+    if config.finetune_on == "target+rerank" and "d_rerank" in available:
+        fine = _mix(r, "d_rerank")
+    else:
+        if config.finetune_on == "target+rerank":
+            warn("retrieval output has no d_rerank/: finetuning on the target only")
+        fine = [("target", 1.0)]
+    return [
+        StagePlan("pretrain", config.pretrain_steps, [("d_lang", 1.0)]),
+        StagePlan("finetune", config.finetune_steps, fine),
+    ]
+
+
+def _mix(ratio: float, other: str) -> list[tuple[str, float]]:
+    return [("target", ratio)] if ratio >= 1 else [("target", ratio), (other, 1.0 - ratio)]
+
+
+def open_inputs(target: Source | str | Path, retrieved_dir: Path | None, mode: str) -> dict[str, Source]:
+    """Open the target and whatever of ``retrieved_dir/{d_lang,d_rerank}`` exists."""
+    srcs = {"target": target if isinstance(target, Source) else open_dataset(target)}
+    if retrieved_dir is None:
+        if mode != "bc":
+            raise HsrError(f"train --mode {mode} needs --retrieved (a retrieval output dir)")
+        return srcs
+    retrieved_dir = Path(retrieved_dir)
+    if not retrieved_dir.is_dir():
+        raise DataError(f"{retrieved_dir}: retrieval output dir does not exist")
+    for name in ("d_lang", "d_rerank"):
+        if (retrieved_dir / name / "meta" / "info.json").is_file():
+            srcs[name] = open_dataset(retrieved_dir / name)
+    return srcs
+
+
+def _fingerprint(src: Source) -> str:
+    return stable_hash(file_fingerprint(src.root / "meta"), file_fingerprint(src.root / "data"))
+
+
+def work_dir_for(out: Path) -> Path:
+    """Where an unfinished run keeps its checkpoints (beside ``out``, so resuming finds it)."""
+    return out.with_name(out.name + ".partial")
+
+
+def _prepare_work_dir(work: Path, key: str, overwrite: bool) -> None:
+    keyfile = work / "run_key.json"
+    if work.exists():
+        old = json.loads(keyfile.read_text()).get("key") if keyfile.is_file() else None
+        if old == key:
+            return
+        if not overwrite:
+            raise HsrError(
+                f"{work}: an unfinished run with other config/data is here (pass --overwrite to discard it)"
+            )
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    keyfile.write_text(json.dumps({"key": key}))
+
+
+def train(
+    target: Source | str | Path,
+    retrieved_dir: str | Path | None,
+    config: TrainConfig,
+    out: str | Path,
+    overwrite: bool = False,
+    show_progress: bool = True,
+    stop_after: int | None = None,
+) -> RunResult:
+    """Train a policy per ``config`` and write its checkpoint to ``out``.
+
+    Resumable: checkpoints go to ``<out>.partial/checkpoints/last``; re-running with the same data
+    and config continues from there. ``stop_after`` ends early after that many steps (the run stays
+    in ``.partial`` and the result's ``total_steps`` says how far it got).
+    """
+    out = Path(out)
+    check_writable(out, overwrite)
+    srcs = open_inputs(target, Path(retrieved_dir) if retrieved_dir is not None else None, config.mode)
+    plans = plan_stages(config, set(srcs))
+    used = sorted(
+        {n for p in plans if p.steps > 0 for n, _ in p.parts}, key=["target", "d_lang", "d_rerank"].index
+    )
+    srcs = {n: srcs[n] for n in used}
+    key = stable_hash(config.model_dump(mode="json"), {n: _fingerprint(s) for n, s in srcs.items()})
+    work = work_dir_for(out)
+    _prepare_work_dir(work, key, overwrite)
+    t0 = time.perf_counter()
+    if config.policy == "bundled":
+        result = _train_bundled(srcs, plans, config, out, work, overwrite, show_progress, stop_after)
+    elif config.policy.startswith("lerobot:"):
+        from hsr_curate.train.lerobot_adapter import train_lerobot
+
+        result = train_lerobot(srcs, plans, config, out, work, overwrite, show_progress, stop_after)
+    else:
+        raise HsrError(
+            f"train: unknown policy '{config.policy}' (bundled, lerobot:act, lerobot:diffusion, ...)"
+        )
+    result.seconds = time.perf_counter() - t0
+    if result.total_steps >= sum(p.steps for p in plans):
+        write_text_atomic(out / "run.json", json.dumps(result.to_json(), indent=2, default=str))
+        shutil.rmtree(work, ignore_errors=True)
+    return result
+
+
+def _train_bundled(
+    srcs, plans, config: TrainConfig, out, work, overwrite, show_progress, stop_after
+) -> RunResult:
+    from hsr_curate.console import progress
+    from hsr_curate.text import get_embedder
+    from hsr_curate.train.data import concat_frames, load_frames
+    from hsr_curate.train.policy import BundledConfig, Normalizer, read_checkpoint, save_checkpoint
+    from hsr_curate.train.trainer import FitOptions, Pool, Stage, fit, write_log
+
+    tgt = srcs["target"]
+    cams = sorted(tgt.mapping.present_images(tgt.features)) if config.use_images else []
+    names = list(srcs)
+    frames = [
+        load_frames(srcs[n], image_size=config.image_size, cameras=cams, use_images=config.use_images)
+        for n in names
+    ]
+    offsets = np.cumsum([0] + [len(f) for f in frames])
+    pool_frames = concat_frames(frames)
+    init_state = None
+    if config.pretrained:
+        model0, cfg, norm, _ = read_checkpoint(Path(config.pretrained))
+        if (
+            cfg.state_dim != pool_frames.state.shape[1]
+            or cfg.action_dim != pool_frames.action.shape[1]
+            or (cfg.cameras != cams)
+        ):
+            raise DataError(
+                f"{config.pretrained}/policy.json: state/action dims or cameras differ from the data"
+            )
+        init_state = model0.state_dict()
+        cfg.n_action_steps, cfg.temporal_ensemble = config.n_action_steps, config.temporal_ensemble
+    else:
+        cfg = BundledConfig(
+            state_dim=pool_frames.state.shape[1],
+            action_dim=pool_frames.action.shape[1],
+            cameras=cams,
+            camera_keys=[tgt.key(c) for c in cams],
+            state_key=tgt.key("state"),
+            image_size=config.image_size,
+            chunk=config.chunk,
+            n_action_steps=config.n_action_steps,
+            temporal_ensemble=config.temporal_ensemble,
+        )
+        norm = Normalizer.fit(pool_frames.state, pool_frames.action)
+    text = get_embedder(cfg.text_model).embed(pool_frames.tasks)
+    cfg.text_dim = int(text.shape[1])
+    pool = Pool(pool_frames, norm, text, cfg.chunk)
+    rng = {n: np.arange(offsets[i], offsets[i + 1]) for i, n in enumerate(names)}
+    stages = [Stage(p.name, p.steps, [(rng[n], w) for n, w in p.parts]) for p in plans]
+    opts = FitOptions(
+        batch_size=config.batch_size,
+        lr=config.lr,
+        seed=config.seed,
+        augment=config.augment,
+        save_every=config.save_every,
+    )
+    total = sum(p.steps for p in plans)
+    with progress() as bar:
+        task = bar.add_task(f"train {config.mode}", total=total, status="")
+
+        def on_step(step: int, _total: int, loss: float) -> None:
+            bar.update(task, completed=step, status=f"loss {loss:.4f}")
+
+        res = fit(
+            pool, stages, cfg, norm, opts, work, init_state, on_step if show_progress else None, stop_after
+        )
+    stage_info = [
+        {
+            "name": p.name,
+            "steps": p.steps,
+            "datasets": {
+                n: {"weight": w, "frames": len(rng[n]), "episodes": int(srcs[n].num_episodes)}
+                for n, w in p.parts
+            },
+        }
+        for p in plans
+    ]
+    result = RunResult(
+        out=out,
+        mode=config.mode,
+        policy="bundled",
+        total_steps=res.steps_done,
+        stages=stage_info,
+        final_loss=res.log[-1]["loss"] if res.log else None,
+        samples_per_s=res.samples_per_s,
+        resumed_from=res.resumed_from,
+        config=config.model_dump(mode="json"),
+    )
+    if res.finished:
+        with atomic_dir(out, overwrite=overwrite) as tmp:
+            save_checkpoint(
+                tmp,
+                res.model,
+                cfg,
+                norm,
+                {"train": {"mode": config.mode, "stages": stage_info, "seed": config.seed}},
+            )
+            write_log(tmp / "train_log.jsonl", res.log)
+    return result

@@ -1,0 +1,105 @@
+"""``hsr-curate cluster``: discover K skills from a prior's instructions (HSR §IV-A).
+
+Default features are ``skill`` (verb phrase with objects masked + polarity); ``--features plain`` is
+the paper's whole-instruction variant. K-means is unweighted by default (each distinct action text
+or instruction counts once), so a skill with few episodes is not swallowed by a frequent one;
+``--weight-by-episodes`` weights points by their episode count.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hsr_curate.console import out, print_json
+
+
+def _k(value: str | None) -> int | str | None:
+    if value is None or value == "auto":
+        return value
+    try:
+        return int(value)
+    except ValueError as e:
+        raise typer.BadParameter(f"--k must be an integer or 'auto', got {value!r}") from e
+
+
+def cluster(
+    prior: Annotated[str, typer.Argument(help="Prior dataset (local LeRobot root or Hub repo id).")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Skills dir to write (skills.json, ...).")],
+    k: Annotated[str | None, typer.Option("--k", help="Number of skills, or 'auto' (silhouette).")] = None,
+    model: Annotated[str | None, typer.Option(help="Text embedder: name or local path.")] = None,
+    seed: Annotated[int | None, typer.Option(help="K-means seed.")] = None,
+    materialize: Annotated[
+        Path | None, typer.Option(help="Also write a copy of the prior with a per-frame skill_index.")
+    ] = None,
+    features: Annotated[str | None, typer.Option(help="skill (default) or plain (the paper's).")] = None,
+    weight_by_episodes: Annotated[
+        bool | None,
+        typer.Option("--weight-by-episodes/--no-weight-by-episodes", help="Weight K-means points."),
+    ] = None,
+    plot: Annotated[bool, typer.Option(help="Write skills_map.png (PCA of instruction features).")] = False,
+    config: Annotated[Path | None, typer.Option(help="run.yaml with a 'cluster' section.")] = None,
+    overwrite: Annotated[bool, typer.Option(help="Replace existing outputs.")] = False,
+    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """Embed distinct instructions, K-means them into skills, name and describe each skill."""
+    from hsr_curate.config import ClusterConfig, resolve
+    from hsr_curate.skills.stage import run_cluster
+
+    cfg = resolve(
+        ClusterConfig,
+        config,
+        k=_k(k),
+        seed=seed,
+        features=features,
+        weight_by_episodes=weight_by_episodes,
+        **{"embedder.model": model},
+    )
+    summary = run_cluster(prior, out_dir, cfg, overwrite=overwrite, materialize=materialize, plot=plot)
+    if json_:
+        print_json(summary)
+        return
+    _print_table(summary)
+
+
+def _print_table(summary: dict) -> None:
+    from rich.table import Table
+
+    k, n, feats = summary["k"], summary["n_instructions"], summary["features"]
+    t = Table(
+        "id",
+        "name",
+        "instr.",
+        "episodes",
+        "frames",
+        "mean len",
+        "cohesion",
+        "examples",
+        title=f"{k} skills from {n} instructions ({feats} features)",
+    )
+    for s in summary["skills"]:
+        t.add_row(
+            str(s["skill_index"]),
+            s["name"],
+            str(s["n_instructions"]),
+            str(s["n_episodes"]),
+            str(s["n_frames"]),
+            f"{s['mean_length']:.1f}",
+            f"{s['cohesion']:.3f}",
+            "\n".join(e[:60] for e in s["examples"][:3]),
+        )
+    out.print(t)
+    curve = summary["k_selection"].get("curve")
+    if curve:
+        out.print("silhouette by K: " + ", ".join(f"{c['k']}: {c['silhouette']:.3f}" for c in curve))
+    out.print(
+        f"wrote {summary['out']}" + (f" and {summary['materialized']}" if "materialized" in summary else "")
+    )
+    if "plot" in summary:
+        out.print(f"map: {summary['plot']}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("cluster")(cluster)

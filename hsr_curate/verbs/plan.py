@@ -1,0 +1,95 @@
+"""``hsr-curate plan``: decompose a target instruction into scored candidate plans (HSR §IV-A).
+
+The default planner is ``rules`` (offline, deterministic); ``openai`` talks to any OpenAI-compatible
+endpoint (``--base-url``, ``--model``, key from the env var named by config ``api_key_env``);
+``local`` runs a transformers model dir or a .gguf file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hsr_curate.console import out, print_json
+
+
+def plan(
+    instruction: Annotated[str, typer.Argument(help="The target task instruction.")],
+    out_file: Annotated[Path, typer.Option("--out", help="PLAN.json to write.")],
+    skills: Annotated[Path | None, typer.Option(help="Skills dir from `hsr-curate cluster`.")] = None,
+    planner: Annotated[str | None, typer.Option(help="rules (default), openai or local.")] = None,
+    candidates: Annotated[int | None, typer.Option(help="Candidate plans to propose.")] = None,
+    mode: Annotated[str | None, typer.Option(help="llm, llm+skills or hsr (default).")] = None,
+    human_plan: Annotated[
+        Path | None, typer.Option(help="JSON/YAML list of subtasks to use instead.")
+    ] = None,
+    base_url: Annotated[str | None, typer.Option(help="OpenAI-compatible base URL (…/v1).")] = None,
+    model: Annotated[str | None, typer.Option(help="LLM name (openai) or local model path (local).")] = None,
+    config: Annotated[Path | None, typer.Option(help="run.yaml with a 'plan' section.")] = None,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing PLAN.json.")] = False,
+    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """Propose candidate plans, map subtasks to skills, score them and write PLAN.json."""
+    from hsr_curate.config import PlanConfig, resolve
+    from hsr_curate.fsutil import check_writable
+    from hsr_curate.plan.stage import plan_instruction, read_human_plan, write_plan
+    from hsr_curate.skills.skillset import SkillSet
+
+    cfg = resolve(
+        PlanConfig, config, planner=planner, candidates=candidates, mode=mode, base_url=base_url, model=model
+    )
+    check_writable(out_file, overwrite)
+    ss = SkillSet.load(skills) if skills is not None else None
+    human = read_human_plan(human_plan) if human_plan is not None else None
+    doc = plan_instruction(instruction, cfg, ss, human_plan=human)
+    write_plan(doc, out_file, overwrite=overwrite)
+    if json_:
+        print_json(doc)
+        return
+    _print(doc, out_file)
+
+
+def _print(doc: dict, path: Path) -> None:
+    from rich.table import Table
+
+    names = {}
+    if doc.get("skills_dir"):
+        from hsr_curate.skills.skillset import SkillSet
+
+        names = dict(enumerate(SkillSet.load(doc["skills_dir"]).names))
+    t = Table(
+        "#",
+        "score",
+        "S_sem",
+        "subtasks → skill (similarity, C)",
+        title=f"{doc['planner']} plans for: {doc['instruction']} (mode {doc['mode']})",
+    )
+    for i, p in enumerate(doc["candidates"]):
+        lines = []
+        for st in p["subtasks"]:
+            sk = st["skill_index"]
+            tail = "" if sk is None else f"  → {names.get(sk, sk)} ({st['skill_similarity']:.2f}"
+            tail += (
+                ""
+                if sk is None
+                else (f", C={st['confidence']:.2f})" if st["confidence"] is not None else ")")
+            )
+            lines.append(f"{st['instruction']}{tail}")
+        t.add_row(
+            ("*" if i == 0 else "") + str(i),
+            f"{p['score']:.3f}",
+            f"{p['semantic_score']:.3f}",
+            "\n".join(lines),
+        )
+    out.print(t)
+    if doc["unscored_skills"]:
+        out.print("[yellow]skills are unscored: C = 1 for every skill[/yellow]")
+    for r in doc.get("rejected", []):
+        out.print(f"rejected plan {r['index']}: {r['reason']}")
+    out.print(f"wrote {path}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("plan")(plan)

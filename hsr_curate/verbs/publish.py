@@ -1,0 +1,76 @@
+"""``hsr-curate publish``: push a retrieved subset to the Hugging Face Hub with a provenance card."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hsr_curate.console import out, print_json
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return str(n)
+
+
+def publish(
+    subset: Annotated[Path, typer.Argument(help="A retrieved subset, e.g. OUT_DIR/d_rerank.")],
+    repo_id: Annotated[str, typer.Option("--repo-id", help="Hub dataset repo, 'user/name'.")],
+    private: Annotated[bool, typer.Option("--private", help="Create the repo private.")] = False,
+    branch: Annotated[
+        str | None, typer.Option("--branch", help="Push to this branch (created if missing).")
+    ] = None,
+    tag: Annotated[
+        str | None, typer.Option("--tag", help="Also tag the commit (besides the LeRobot version).")
+    ] = None,
+    license: Annotated[str, typer.Option("--license", help="License id for the card.")] = "apache-2.0",
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print what would be uploaded; contact nothing.")
+    ] = False,
+    endpoint: Annotated[
+        str | None, typer.Option("--endpoint", help="Hub URL (default: $HF_ENDPOINT or huggingface.co).")
+    ] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """Upload SUBSET (a LeRobot dataset from `retrieve`) with a card carrying the retrieval's provenance.
+
+    The token comes from HF_TOKEN or `hf auth login`; it is never printed or uploaded.
+    """
+    from hsr_curate.publish.hub import publish as run
+
+    res = run(
+        subset,
+        repo_id,
+        license=license,
+        private=private,
+        branch=branch,
+        tag=tag,
+        dry_run=dry_run,
+        endpoint=endpoint,
+    )
+    if json_:
+        print_json(res)
+        return
+    if dry_run:
+        rev = f" (branch {branch})" if branch else ""
+        out.print(
+            f"[bold]dry run[/bold]: would upload to dataset '{repo_id}'{rev}, tags {', '.join(res['tags'])}"
+        )
+        for f in res["files"]:
+            out.print(f"  {_size(f['size']):>10}  {f['path']}")
+        out.print(f"  {_size(res['total_bytes']):>10}  total ({len(res['files'])} files)")
+        out.print("--- README.md ---")
+        out.print(res["card"], markup=False)
+        return
+    out.print(f"published {res['files']} files ({_size(res['total_bytes'])}) to {res['url']}")
+    out.print(f"commit {res['commit']}, tags {', '.join(res['tags'])}")
+    out.print(f'load: LeRobotDataset("{repo_id}")')
+
+
+def register(app: typer.Typer) -> None:
+    app.command("publish")(publish)

@@ -1,0 +1,145 @@
+"""``hsr-curate retrieve``: HSR hybrid retrieval or a baseline, prior + target (+ plan) → OUT_DIR."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hsr_curate.console import out, print_json
+
+METHOD_HELP = "hsr | random | all | language | br | iwr | strap (flow: not available offline)"
+
+
+def retrieve(
+    prior: Annotated[str, typer.Option("--prior", help="Prior dataset: local root or Hub repo id.")],
+    target: Annotated[str, typer.Option("--target", help="Target demos (LeRobot dataset).")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Output directory (written atomically).")],
+    plan: Annotated[
+        Path | None, typer.Option("--plan", help="PLAN.json (or a directory of <task-slug>/PLAN.json).")
+    ] = None,
+    method: Annotated[str | None, typer.Option("--method", help=METHOD_HELP)] = None,
+    target_task: Annotated[
+        str | None, typer.Option("--target-task", help="Use the target episodes with this instruction.")
+    ] = None,
+    all_tasks: Annotated[
+        bool, typer.Option("--all-tasks", help="One OUT/<task-slug>/ per target task.")
+    ] = False,
+    top_episodes: Annotated[
+        float | None, typer.Option("--top-episodes", help="M: fraction (<=1) or count (>1) per subtask.")
+    ] = None,
+    keep_frames: Annotated[
+        float | None, typer.Option("--keep-frames", help="F: fraction of D_lang frames kept by rerank.")
+    ] = None,
+    budget_frames: Annotated[
+        int | None, typer.Option("--budget-frames", help="br/iwr/strap frame budget (default: HSR's).")
+    ] = None,
+    seed: Annotated[int | None, typer.Option("--seed")] = None,
+    no_copy: Annotated[bool, typer.Option("--no-copy", help="Write only the manifest and summary.")] = False,
+    no_decompose: Annotated[
+        bool, typer.Option("--no-decompose", help="Query with the full instruction.")
+    ] = False,
+    skills: Annotated[
+        Path | None, typer.Option("--skills", help="Skills dir (default: the plan's skills_dir).")
+    ] = None,
+    no_skill_gate: Annotated[
+        bool, typer.Option("--no-skill-gate", help="Rank subtasks over all episodes, not their skill's.")
+    ] = False,
+    no_rerank: Annotated[bool, typer.Option("--no-rerank", help="Stop after the language stage.")] = False,
+    mapping: Annotated[
+        str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
+    ] = None,
+    revision: Annotated[str | None, typer.Option("--revision", help="Hub revision of the prior.")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'retrieve').")] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it exists.")] = False,
+    report: Annotated[bool, typer.Option("--report", help="Also write the retrieved-data report.")] = False,
+    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """Retrieve the slice of PRIOR that helps TARGET: d_lang/, d_rerank/, manifest.parquet, retrieval.json."""
+    from hsr_curate.config import RetrieveConfig, resolve
+    from hsr_curate.retrieve.pipeline import retrieve as run
+
+    cfg = resolve(
+        RetrieveConfig,
+        config,
+        method=method,
+        top_episodes=top_episodes,
+        keep_frames=keep_frames,
+        budget_frames=budget_frames,
+        seed=seed,
+        no_copy=no_copy or None,
+        decompose=False if no_decompose else None,
+        rerank=False if no_rerank else None,
+        skill_gate=False if no_skill_gate else None,
+    )
+    res = run(
+        prior,
+        target,
+        out_dir,
+        cfg=cfg,
+        plan=plan,
+        target_task=target_task,
+        all_tasks=all_tasks,
+        mapping=mapping,
+        overwrite=overwrite,
+        prior_revision=revision,
+        skills=skills,
+    )
+    if report:
+        from hsr_curate.retrieve.report import write_report
+
+        res["report"] = write_report([out_dir], out_dir / "report")
+    if json_:
+        print_json(res)
+        return
+    for t in res["tasks"]:
+        stages = ", ".join(
+            f"{s['dir']}: {s['frames']} frames / {s['episodes']} episodes "
+            f"({100 * s['prior_fraction']:.1f}% of prior)"
+            for s in t["stages"].values()
+        )
+        out.print(f"[bold]{t['method']}[/bold] '{t['target']['task']}' → {t['dir']}  {stages}")
+    if report:
+        out.print(f"report: {res['report']['html']}")
+
+
+def encode(
+    prior: Annotated[str, typer.Argument(help="Prior dataset: local root or Hub repo id.")],
+    config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'retrieve').")] = None,
+    epochs: Annotated[int | None, typer.Option("--epochs", help="VAE training epochs.")] = None,
+    latent: Annotated[int | None, typer.Option("--latent", help="VAE latent dimension.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed")] = None,
+    mapping: Annotated[
+        str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
+    ] = None,
+    retrain: Annotated[bool, typer.Option("--retrain", help="Ignore a cached encoder.")] = False,
+    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """Train (or find in the cache) the behaviour VAE that rerank, br, iwr and strap use."""
+    from hsr_curate.config import RetrieveConfig, resolve
+    from hsr_curate.data import open_dataset
+    from hsr_curate.retrieve.behavior import VAEParams, encoder_dir, get_encoder
+
+    cfg = resolve(RetrieveConfig, config, vae_epochs=epochs, vae_latent=latent, seed=seed)
+    src = open_dataset(prior, mapping=mapping)
+    params = VAEParams.from_config(cfg)
+    d = encoder_dir(src, params)
+    cached = (d / "encoder.json").is_file() and not retrain
+    enc = get_encoder(src, params, retrain=retrain)
+    res = {
+        "encoder": str(d),
+        "cached": cached,
+        "frames": src.num_frames,
+        "params": vars(params),
+        "final_loss": enc.history_[-1] if enc.history_ else None,
+    }
+    if json_:
+        print_json(res)
+    else:
+        out.print(f"behaviour encoder {'(cached) ' if cached else ''}at {d}; final loss {res['final_loss']}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("retrieve")(retrieve)
+    app.command("encode")(encode)

@@ -1,0 +1,147 @@
+"""``hsr-curate sim``: the embedded MuJoCo benchmark — generate demos, evaluate policies, show tasks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hsr_curate.console import out, print_json
+from hsr_curate.errors import HsrError
+
+sim_app = typer.Typer(
+    help="The embedded MuJoCo tabletop benchmark (prior / targets suites).", no_args_is_help=True
+)
+
+Suite = Annotated[str, typer.Option("--suite", help="prior or targets.")]
+Json = Annotated[bool, typer.Option("--json", help="Machine-readable output.")]
+
+
+def _split(s: str | None) -> list[str] | None:
+    return [x.strip() for x in s.split(",") if x.strip()] if s else None
+
+
+def _seeds(s: str) -> list[int]:
+    try:
+        return [int(x) for x in s.split(",") if x.strip()]
+    except ValueError as e:
+        raise HsrError(f"--seeds: expected comma-separated integers, got '{s}'") from e
+
+
+@sim_app.command("generate")
+def generate_cmd(
+    out_dir: Annotated[Path, typer.Option("--out", help="Output dataset directory.")],
+    suite: Suite = "prior",
+    episodes_per_task: Annotated[int, typer.Option(help="Expert episodes per task.")] = 20,
+    seed: Annotated[int, typer.Option(help="Run seed (episode layouts derive from it).")] = 0,
+    image_size: Annotated[int, typer.Option(help="Camera images are SIZE x SIZE.")] = 64,
+    video: Annotated[bool, typer.Option("--video/--no-video", help="Store cameras as video.")] = False,
+    workers: Annotated[int, typer.Option(help="Rollout processes (1: in-process).")] = 1,
+    tasks: Annotated[str | None, typer.Option(help="Comma-separated task names (default: all).")] = None,
+    repo_id: Annotated[str | None, typer.Option(help="repo_id recorded in the dataset.")] = None,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output.")] = False,
+    json_: Json = False,
+) -> None:
+    """Roll out the scripted experts and write a LeRobot v3 dataset (libero layout)."""
+    from dataclasses import asdict
+
+    from hsr_curate.sim.generate import generate
+
+    r = generate(
+        suite,
+        out_dir,
+        episodes_per_task,
+        seed=seed,
+        image_size=image_size,
+        video=video,
+        workers=workers,
+        tasks=_split(tasks),
+        overwrite=overwrite,
+        repo_id=repo_id,
+    )
+    if json_:
+        print_json(asdict(r))
+        return
+    out.print(
+        f"wrote {r.path}: {r.n_episodes} episodes ({r.n_tasks} tasks), {r.n_frames} frames, "
+        f"{r.retries} expert retries, {r.seconds:.1f} s ({r.frames_per_s:.0f} frames/s)"
+    )
+
+
+@sim_app.command("eval")
+def eval_cmd(
+    policy: Annotated[str, typer.Option(help="Checkpoint dir with policy.json, or 'expert' / 'noop'.")],
+    suite: Suite = "targets",
+    task: Annotated[str | None, typer.Option(help="Comma-separated task names (default: all).")] = None,
+    episodes: Annotated[int, typer.Option(help="Episodes per task and seed.")] = 50,
+    seeds: Annotated[str, typer.Option(help="Comma-separated evaluation seeds.")] = "0,1,2",
+    image_size: Annotated[int, typer.Option(help="Camera size the policy was trained on.")] = 64,
+    max_steps: Annotated[int | None, typer.Option(help="Step limit (default 120 per subtask).")] = None,
+    json_: Json = False,
+) -> None:
+    """Closed-loop success rate per task (mean ± std over seeds)."""
+    from rich.table import Table
+
+    from hsr_curate.console import progress
+    from hsr_curate.sim.eval import ExpertPolicy, evaluate
+    from hsr_curate.sim.policy import NoopPolicy, load_policy
+    from hsr_curate.sim.tasks import select_tasks
+
+    names = _split(task)
+    seed_list = _seeds(seeds)
+    pol = {"expert": ExpertPolicy, "noop": NoopPolicy()}.get(policy) or load_policy(policy)
+    total = len(select_tasks(suite, names)) * episodes * len(seed_list)
+    with progress() as p:
+        bar = p.add_task(f"eval {suite}", total=total, status="")
+        res = evaluate(pol, suite, names, episodes, seed_list, image_size, max_steps, lambda: p.advance(bar))
+    if json_:
+        print_json(res.to_dict() | {"policy": policy})
+        return
+    t = Table("task", "success", "± std", title=f"{policy} on {suite} ({episodes} episodes x seeds {seeds})")
+    for name, v in res.per_task().items():
+        t.add_row(name, f"{100 * v['mean']:.1f}%", f"{100 * v['std']:.1f}")
+    t.add_row("[bold]average[/bold]", f"[bold]{100 * res.mean:.1f}%[/bold]", f"{100 * res.std:.1f}")
+    out.print(t)
+
+
+@sim_app.command("show")
+def show_cmd(
+    task: Annotated[str, typer.Option(help="Task name (see 'hsr-curate sim tasks').")],
+    out_png: Annotated[Path, typer.Option("--out", help="Output PNG.")] = Path("task.png"),
+    suite: Suite = "targets",
+    frames: Annotated[int, typer.Option(help="Frames in the strip.")] = 6,
+    seed: Annotated[int, typer.Option(help="Layout seed.")] = 0,
+    image_size: Annotated[int, typer.Option(help="Frame size in pixels.")] = 128,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output.")] = False,
+    json_: Json = False,
+) -> None:
+    """Save a strip of frames from one expert rollout of TASK."""
+    from hsr_curate.sim.show import show
+
+    r = show(suite, task, out_png, frames, seed, image_size, overwrite)
+    if json_:
+        print_json(r)
+        return
+    out.print(f"wrote {r['out']} ({r['steps']} steps, {'success' if r['success'] else 'expert FAILED'})")
+
+
+@sim_app.command("tasks")
+def tasks_cmd(suite: Suite = "prior", json_: Json = False) -> None:
+    """List a suite's tasks: name, scene, skills, instruction."""
+    from rich.table import Table
+
+    from hsr_curate.sim.tasks import get_suite
+
+    specs = get_suite(suite)
+    if json_:
+        print_json([t.to_dict() for t in specs])
+        return
+    t = Table("name", "scene", "skills", "instruction", title=f"{suite}: {len(specs)} tasks")
+    for s in specs:
+        t.add_row(s.name, s.scene, ",".join(s.skills), s.instruction)
+    out.print(t)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(sim_app, name="sim")

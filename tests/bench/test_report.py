@@ -1,0 +1,51 @@
+"""Table I arithmetic and formatting from a results table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from hsr_curate.bench.report import bar_chart, summarize, to_markdown
+from hsr_curate.bench.runner import variants
+from hsr_curate.config import BenchConfig
+
+
+def _df() -> pd.DataFrame:
+    rows = []
+    for seed, (a, b) in enumerate([(0.2, 0.4), (0.4, 0.6)]):
+        rows += [
+            {"method": "bc", "task": "t1", "seed": seed, "success_rate": a, "episodes": 10},
+            {"method": "bc", "task": "t2", "seed": seed, "success_rate": 0.0, "episodes": 10},
+            {"method": "hsr", "task": "t1", "seed": seed, "success_rate": b, "episodes": 10},
+            {"method": "hsr", "task": "t2", "seed": seed, "success_rate": 0.2, "episodes": 10},
+        ]
+    return pd.DataFrame(rows)
+
+
+def test_summary_mean_std_and_average():
+    s = summarize(_df()).set_index(["method", "task"])
+    assert abs(s.loc[("bc", "t1"), "mean"] - 0.3) < 1e-9
+    assert abs(s.loc[("bc", "t1"), "std"] - pd.Series([0.2, 0.4]).std()) < 1e-9
+    # average: per seed over tasks (bc: 0.1, 0.2), then over seeds
+    assert abs(s.loc[("bc", "average"), "mean"] - 0.15) < 1e-9
+    assert abs(s.loc[("hsr", "average"), "mean"] - 0.35) < 1e-9
+
+
+def test_markdown_bolds_best_and_orders_methods(tmp_path: Path):
+    md = to_markdown(_df())
+    lines = [x for x in md.splitlines() if x.startswith("| ")]
+    assert lines[0].startswith("| method | t1 | t2 | average |")
+    assert lines[1].startswith("| BC |") and lines[2].startswith("| HSR |")
+    assert "**50.0 ± 14.1**" in lines[2] and "**35.0 ± 7.1**" in lines[2]
+    assert "**" not in lines[1]
+    png = bar_chart(_df(), tmp_path / "r.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_variants_train_modes():
+    vs = {v.name: v for v in variants(BenchConfig(methods=["bc", "language", "hsr"], ablations=True))}
+    assert vs["bc"].method is None and vs["bc"].train_mode == "bc"
+    assert vs["language"].train_mode == "cotrain" and vs["hsr"].train_mode == "two-stage"
+    assert vs["hsr-no-rerank"].retrieve == {"rerank": False} and vs["hsr-plan-human"].human_plan
+    assert "hsr-plan-llm" not in vs  # the rules planner reads no prompt

@@ -1,0 +1,95 @@
+"""Shared pytest setup: offline, quiet, thread-limited environment and small simulated datasets.
+
+``sim_prior`` / ``sim_targets`` are session-scoped LeRobot v3 datasets made by the embedded
+benchmark (``hsr_curate.sim``): every prior task x 2 expert episodes and every target task x 5
+demos, 32x32 images, seed 0. Tests that need them take the fixture (a ``Path`` to a private copy).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("SVT_LOG", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+if "HSR_CURATE_CACHE" not in os.environ:
+    os.environ["HSR_CURATE_CACHE"] = tempfile.mkdtemp(prefix="hsr_curate_cache_")
+
+SIM_PRIOR_EPISODES = 2
+SIM_TARGET_DEMOS = 5
+SIM_IMAGE_SIZE = 32
+SIM_SEED = 0
+SIM_WORKERS = int(os.environ.get("HSR_SIM_WORKERS", "2"))  # rollouts in a child, writing here
+
+
+def _gl_fallback() -> None:
+    """Use OSMesa when EGL cannot create a context (checked once, in a child process)."""
+    import subprocess
+    import sys
+
+    if os.environ.get("MUJOCO_GL") != "egl":
+        return
+    probe = "import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); mujoco.Renderer(m, 8, 8).close()"
+    rc = subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=60).returncode
+    if rc != 0:
+        os.environ["MUJOCO_GL"] = "osmesa"
+
+
+_gl_fallback()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    try:
+        import torch
+
+        torch.set_num_threads(int(os.environ.get("HSR_TEST_THREADS", "2")))
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def _sim_dataset(suite: str, episodes: int, dest: Path) -> Path:
+    """Generate ``suite`` into ``dest``, reusing a copy from the fixture cache when one exists.
+
+    The cache (``$HSR_SIM_FIXTURE_CACHE``, default ``~/.cache/hsr_curate/sim_fixtures``; ``0`` or
+    ``CI`` set disables it) is keyed by the simulator's source code, the fixture parameters and
+    the lerobot version, so a changed simulator regenerates. Tests always get their own copy.
+    """
+    import hashlib
+    import shutil
+    from importlib.metadata import version
+
+    import hsr_curate.sim as sim_pkg
+    from hsr_curate.sim.generate import generate
+
+    args = dict(seed=SIM_SEED, image_size=SIM_IMAGE_SIZE, progress=False, workers=SIM_WORKERS)
+    setting = os.environ.get("HSR_SIM_FIXTURE_CACHE", "")
+    if setting == "0" or os.environ.get("CI"):
+        generate(suite, dest, episodes, **args)
+        return dest
+    root = Path(setting) if setting else Path.home() / ".cache" / "hsr_curate" / "sim_fixtures"
+    h = hashlib.sha256(f"{suite}|{episodes}|{SIM_SEED}|{SIM_IMAGE_SIZE}|{version('lerobot')}".encode())
+    for f in sorted(Path(sim_pkg.__file__).parent.glob("*.py")):
+        h.update(f.read_bytes())
+    cached = root / f"{suite}-{h.hexdigest()[:16]}"
+    if not (cached / "meta" / "hsr_sim.json").exists():
+        generate(suite, cached, episodes, overwrite=True, **args)
+    shutil.copytree(cached, dest)
+    return dest
+
+
+@pytest.fixture(scope="session")
+def sim_prior(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The prior suite: every task x 2 expert episodes, 32x32 images (LeRobot v3, libero layout)."""
+    return _sim_dataset("prior", SIM_PRIOR_EPISODES, tmp_path_factory.mktemp("sim") / "prior")
+
+
+@pytest.fixture(scope="session")
+def sim_targets(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The target suite: every composite task x 5 expert demos, 32x32 images."""
+    return _sim_dataset("targets", SIM_TARGET_DEMOS, tmp_path_factory.mktemp("sim") / "targets")

@@ -1,0 +1,53 @@
+import numpy as np
+
+from hsr_curate.data import open_dataset
+from hsr_curate.retrieve.behavior import (
+    BehaviorEncoder,
+    VAEParams,
+    encode_source,
+    encoder_dir,
+    get_encoder,
+    nearest_target_score,
+)
+
+P = VAEParams(latent=4, epochs=3, hidden=32, batch_size=64)
+
+
+def test_fit_transform_deterministic_and_roundtrip(tmp_path):
+    x = np.random.default_rng(0).normal(size=(300, 6)).astype(np.float32)
+    a = BehaviorEncoder(P).fit(x)
+    b = BehaviorEncoder(P).fit(x)
+    za = a.transform(x)
+    assert za.shape == (300, 4) and za.dtype == np.float32
+    np.testing.assert_allclose(za, b.transform(x), atol=1e-6)
+    a.save(tmp_path)
+    np.testing.assert_allclose(BehaviorEncoder.load(tmp_path).transform(x), za, atol=1e-6)
+    assert a.history_[-1] < a.history_[0]
+
+
+def test_constant_dims_stay_finite():
+    x = np.zeros((100, 3), np.float32)
+    x[:, 0] = np.arange(100)
+    z = BehaviorEncoder(P).fit(x).transform(x)
+    assert np.isfinite(z).all()
+
+
+def test_encoder_cached_by_fingerprint_and_config(synth):
+    src = open_dataset(synth["prior"])
+    enc = get_encoder(src, P)
+    d = encoder_dir(src, P)
+    assert (d / "model.safetensors").is_file()
+    again = get_encoder(src, P)
+    assert again.history_ == enc.history_  # loaded, not retrained
+    assert encoder_dir(src, VAEParams(latent=5, epochs=3, hidden=32)) != d
+    lat = encode_source(src, enc)
+    assert len(lat) == src.num_frames and lat.z.shape[1] == 4
+    sub = encode_source(src, enc, episodes=[2, 3])
+    assert set(sub.episode_index.tolist()) == {2, 3}
+
+
+def test_nearest_target_score_matches_brute_force():
+    rng = np.random.default_rng(1)
+    z, zt = rng.normal(size=(500, 8)).astype(np.float32), rng.normal(size=(40, 8)).astype(np.float32)
+    brute = -np.sqrt(((z[:, None, :] - zt[None]) ** 2).sum(-1)).min(1)
+    np.testing.assert_allclose(nearest_target_score(z, zt), brute, rtol=1e-4, atol=1e-4)

@@ -1,0 +1,78 @@
+"""The verbs through Typer: retrieve --json --report, report, encode."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from hsr_curate.cli import app
+
+
+def _run(args):
+    res = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    return res
+
+
+def _cfg(tmp_path):
+    p = tmp_path / "run.yaml"
+    p.write_text("retrieve:\n  vae_epochs: 2\n  vae_hidden: 32\n  top_episodes: 0.25\n")
+    return str(p)
+
+
+def test_retrieve_report_and_encode(synth, tmp_path):
+    cfg = _cfg(tmp_path)
+    outs = []
+    for method in ("hsr", "language", "random"):
+        out = tmp_path / method
+        args = [
+            "retrieve",
+            "--prior",
+            str(synth["prior"]),
+            "--target",
+            str(synth["target"]),
+            "--plan",
+            str(synth["plan"]),
+            "--method",
+            method,
+            "--config",
+            cfg,
+            "--no-copy",
+            "--out",
+            str(out),
+            "--json",
+        ]
+        if method == "hsr":
+            args.append("--report")
+        res = json.loads(_run(args).stdout)
+        assert res["tasks"][0]["method"] == method
+        outs.append(str(out))
+    assert (tmp_path / "hsr" / "report" / "index.html").is_file()
+    rep = json.loads(_run(["report", *outs, "--out", str(tmp_path / "rep"), "--json"]).stdout)
+    assert {r["method"] for r in rep["precision"]} == {"hsr", "language", "random"}
+    png = next(iter(rep["png"].values()))
+    assert Path(png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    html = (tmp_path / "rep" / "index.html").read_text()
+    assert "Per-subtask counts" in html and "open the drawer" in html
+    enc = json.loads(_run(["encode", str(synth["prior"]), "--config", cfg, "--json"]).stdout)
+    assert enc["cached"] is True  # retrieve already trained it with the same config
+
+
+def test_cli_error_is_one_line(synth, tmp_path):
+    res = CliRunner().invoke(
+        app,
+        [
+            "retrieve",
+            "--prior",
+            str(synth["prior"]),
+            "--target",
+            str(synth["target"]),
+            "--method",
+            "nope",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+    )
+    assert res.exit_code != 0

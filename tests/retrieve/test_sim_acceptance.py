@@ -1,0 +1,110 @@
+"""Acceptance on the embedded benchmark: HSR retrieves frames of the target's skills more precisely.
+
+For every target task of the ``targets`` suite, with a plan made of the task's subtask instructions
+grounded in a skill set clustered from the prior (the paper's human-plan + skill-set setting), the
+share of retrieved frames that come from prior tasks sharing a skill with the target (ground truth:
+``meta/hsr_sim.json``) is compared across HSR, Language and Random.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hsr_curate.config import ClusterConfig, RetrieveConfig
+from hsr_curate.retrieve.inputs import slug
+from hsr_curate.retrieve.pipeline import retrieve
+from hsr_curate.retrieve.report import (
+    find_runs,
+    load_run,
+    skill_coverage,
+    skill_precision,
+    skills_by_instruction,
+)
+
+
+def _plans(sim_prior, sim_targets, tmp_path):
+    from hsr_curate.skills.skillset import SkillSet
+    from hsr_curate.skills.stage import run_cluster
+
+    skills = tmp_path / "skills"
+    run_cluster(sim_prior, skills, ClusterConfig())
+    ss = SkillSet.load(skills)
+    plans = tmp_path / "plans"
+    for spec in json.loads((sim_targets / "meta" / "hsr_sim.json").read_text())["tasks"]:
+        texts = [s["instruction"] for s in spec["subtasks"]]
+        idx, _ = ss.assign(texts)
+        d = plans / slug(spec["instruction"])
+        d.mkdir(parents=True)
+        subtasks = [{"instruction": t, "skill_index": int(i)} for t, i in zip(texts, idx, strict=True)]
+        plan = {
+            "instruction": spec["instruction"],
+            "skills_dir": str(skills),
+            "chosen": {"subtasks": subtasks},
+        }
+        (d / "PLAN.json").write_text(json.dumps(plan))
+    return plans
+
+
+def test_hsr_skill_precision_beats_language_and_random(sim_prior, sim_targets, tmp_path, capsys):
+    plans = _plans(sim_prior, sim_targets, tmp_path)
+    prior_sk = skills_by_instruction(sim_prior)
+    target_sk = skills_by_instruction(sim_targets)
+    prec: dict[str, dict[str, float]] = {}
+    cov: dict[str, dict[str, float]] = {}
+    for method in ("hsr", "language", "random"):
+        out = tmp_path / method
+        retrieve(
+            sim_prior,
+            sim_targets,
+            out,
+            cfg=RetrieveConfig(method=method, no_copy=True),
+            plan=plans,
+            all_tasks=True,
+        )
+        for run in find_runs([out]):
+            summ, rows = load_run(run)
+            task = summ["target"]["task"]
+            prec.setdefault(task, {})[method] = skill_precision(rows, target_sk[task], prior_sk)
+            cov.setdefault(task, {})[method] = skill_coverage(rows, target_sk[task], prior_sk)
+    with capsys.disabled():
+        print("\nskill precision / coverage per target (hsr, language, random):")
+        for task, p in prec.items():
+            c = cov[task]
+            print(
+                f"  {p['hsr']:.3f} {p['language']:.3f} {p['random']:.3f} | "
+                f"{c['hsr']:.2f} {c['language']:.2f} {c['random']:.2f}  {task}"
+            )
+    assert len(prec) == 10
+    for task, p in prec.items():
+        assert p["hsr"] > p["random"], task
+        # Language ties HSR at 1.0 where the whole instruction reads like a pick-and-place prior task
+        assert p["hsr"] >= p["language"], task
+        assert cov[task]["hsr"] >= cov[task]["language"], task
+    mean = {m: float(np.mean([p[m] for p in prec.values()])) for m in ("hsr", "language", "random")}
+    assert mean["hsr"] > mean["language"] > mean["random"]
+    assert sum(p["hsr"] > p["language"] for p in prec.values()) >= 3
+
+
+@pytest.mark.slow  # three more retrievals on the sim prior
+@pytest.mark.parametrize("method", ["br", "iwr", "strap"])
+def test_frame_baselines_on_sim_match_hsr_budget(sim_prior, sim_targets, tmp_path, method):
+    task = "turn on the stove and put the pot on it"
+    res = retrieve(
+        sim_prior,
+        sim_targets,
+        tmp_path / method,
+        cfg=RetrieveConfig(method=method, no_copy=True),
+        target_task=task,
+    )
+    summ = res["tasks"][0]
+    hsr = retrieve(
+        sim_prior,
+        sim_targets,
+        tmp_path / "hsr",
+        cfg=RetrieveConfig(decompose=False, no_copy=True),
+        target_task=task,
+    )["tasks"][0]
+    assert summ["stages"]["lang"]["frames"] == hsr["stages"]["rerank"]["frames"]

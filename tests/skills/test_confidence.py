@@ -1,0 +1,150 @@
+"""Skill confidence: the split, the arithmetic checked by hand, and ``score`` end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hsr_curate.skills.confidence import aggregate, confidence_scores, primary_skills, split_by_skill
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+def test_split_is_stratified_deterministic_and_keeps_singletons_in_train():
+    skill_of = {e: e % 4 for e in range(11)} | {11: 4}  # skills 0-2: 3 eps, skill 3: 2 eps, skill 4: 1 ep
+    s = split_by_skill(skill_of, 0.2, seed=0, k=6)
+    assert sorted(s.train + s.val) == list(range(12)) and not set(s.train) & set(s.val)
+    per_skill = {k: [e for e in s.val if skill_of[e] == k] for k in range(5)}
+    assert all(len(per_skill[k]) == 1 for k in range(4)) and per_skill[4] == []  # >= 1 each, never all
+    assert 11 in s.train and s.unvalidated == [4, 5]  # skill 5 has no episodes at all
+    assert split_by_skill(skill_of, 0.2, seed=0, k=6) == s
+    big = split_by_skill({e: 0 for e in range(10)}, 0.3, seed=1)
+    assert len(big.val) == 3
+    assert split_by_skill({e: 0 for e in range(2)}, 0.9, seed=0).val.__len__() == 1  # at most n - 1
+
+
+def test_primary_skill_is_the_most_similar_row():
+    df = pd.DataFrame({"episode_index": [0, 0, 1], "skill_index": [2, 1, 0], "similarity": [0.3, 0.9, 0.5]})
+    assert primary_skills(df) == {0: 1, 1: 0}
+
+
+def test_confidence_by_hand():
+    conf = confidence_scores(
+        {0: 1.0, 1: 3.0, 2: 2.0}, {0: 10, 1: 20, 2: 30}, {0: 1, 1: 2, 2: 1}, alpha=0.6, beta=0.8
+    )
+    assert [conf[s]["L_norm"] for s in range(3)] == [0.0, 1.0, 0.5]
+    assert [conf[s]["H_norm"] for s in range(3)] == [0.0, 0.5, 1.0]
+    assert conf[0]["C"] == 1.0
+    assert conf[1]["C"] == pytest.approx(math.exp(-0.6 - 0.4))
+    assert conf[2]["C"] == pytest.approx(math.exp(-0.3 - 0.8))
+    assert conf[1]["n_val"] == 2 and not conf[1]["imputed"]
+
+
+def test_all_equal_normalises_to_zero_and_missing_loss_is_imputed_as_max():
+    conf = confidence_scores({0: 2.0, 1: 2.0}, {0: 5, 1: 5}, {0: 1, 1: 1}, 0.6, 0.8)
+    assert all(c["L_norm"] == 0 and c["H_norm"] == 0 and c["C"] == 1.0 for c in conf.values())
+    conf = confidence_scores({0: 1.0, 1: 4.0, 2: None}, {0: 5, 1: 5, 2: 5}, {0: 1, 1: 1}, 0.6, 0.8)
+    assert conf[2]["L_val"] == 4.0 and conf[2]["imputed"] and conf[2]["n_val"] == 0
+    assert conf[2]["C"] == pytest.approx(math.exp(-0.6))
+
+
+def test_aggregate_by_hand():
+    s = split_by_skill({0: 0, 1: 0, 2: 1, 3: 1, 4: 2}, 0.5, seed=0, k=3)
+    traj = {e: float(e) for e in s.val}
+    l_val, hor, n_val = aggregate(s, traj, {e: 10 + e for e in range(5)}, 3)
+    for k in (0, 1):
+        (v,) = [e for e in s.val if e in ({0, 1} if k == 0 else {2, 3})]
+        assert l_val[k] == v and hor[k] == 10 + v and n_val[k] == 1
+    assert l_val[2] is None and hor[2] == 14 and n_val[2] == 0  # the single episode's length
+
+
+TASKS = ("pick up the red block", "open the drawer", "turn on the stove", "push the button")
+
+
+@pytest.fixture(scope="module")
+def scored_prior(tmp_path_factory):
+    """7 episodes, skill = episode % 4: skills 0-2 have 2 episodes each, skill 3 only one."""
+    from hsr_curate.data import make_synthetic_dataset
+
+    base = tmp_path_factory.mktemp("score")
+    lengths = [8, 9, 10, 11, 12, 13, 14]
+    return make_synthetic_dataset(base / "prior", n_episodes=7, length=lengths, tasks=TASKS, image_shape=None)
+
+
+def _skills_dir(path):
+    path.mkdir()
+    skills = [
+        {"skill_index": i, "name": t.split()[0], "instructions": [t], "examples": [t], "confidence": None}
+        for i, t in enumerate(TASKS)
+    ]
+    (path / "skills.json").write_text(json.dumps({"schema_version": 1, "skills": skills}))
+    np.save(path / "centroids.npy", np.eye(4, 384, dtype=np.float32))
+    eps = pd.DataFrame(
+        {"episode_index": range(7), "skill_index": [e % 4 for e in range(7)], "similarity": 1.0}
+    )
+    eps.to_parquet(path / "episode_skills.parquet", index=False)
+    return path
+
+
+def test_score_end_to_end(scored_prior, tmp_path, monkeypatch):
+    from hsr_curate.config import ScoreConfig
+    from hsr_curate.skills.confidence import run_score
+    from hsr_curate.skills.skillset import SkillSet
+
+    monkeypatch.setenv("HSR_CURATE_CACHE", str(tmp_path / "cache"))
+    skills = _skills_dir(tmp_path / "skills")
+    cfg = ScoreConfig(steps=6, batch_size=8, use_images=False)
+    rep = run_score(scored_prior, skills, cfg, show_progress=False)
+    assert rep["n_val"] == 3 and rep["unvalidated_skills"] == [3] and not rep["reused_finetune"]
+    ss = SkillSet.load(skills)
+    assert ss.scored
+    by = {s["skill_index"]: s for s in rep["skills"]}
+    assert by[3]["imputed"] and by[3]["n_val"] == 0 and by[3]["H"] == 11  # episode 3 is 11 frames long
+    assert by[3]["L_val"] == max(by[k]["L_val"] for k in range(3))
+    lengths = [8, 9, 10, 11, 12, 13, 14]
+    for k in range(3):
+        (v,) = [e for e in rep["val_episodes"] if e % 4 == k]
+        assert by[k]["n_val"] == 1 and by[k]["H"] == lengths[v]
+        assert by[k]["L_val"] == pytest.approx(rep["val_traj_loss"][str(v)])
+    expect = confidence_scores(
+        {k: by[k]["L_val"] for k in range(4)}, {k: by[k]["H"] for k in range(4)}, {}, 0.6, 0.8
+    )
+    for k in range(4):
+        assert ss.confidence(k) == pytest.approx(expect[k]["C"]) and 0 < ss.confidence(k) <= 1
+    assert json.loads((skills / "score.json").read_text())["cache_key"] == rep["cache_key"]
+    # same data + training config: the finetune is reused and the losses are identical; alpha only reweights
+    again = run_score(scored_prior, skills, cfg.model_copy(update={"alpha": 2.0}), show_progress=False)
+    assert again["reused_finetune"] and again["cache_key"] == rep["cache_key"]
+    assert [s["L_val"] for s in again["skills"]] == [s["L_val"] for s in rep["skills"]]
+
+
+def test_score_verb_json(scored_prior, tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from hsr_curate.cli import app
+
+    monkeypatch.setenv("HSR_CURATE_CACHE", str(tmp_path / "cache"))
+    skills = _skills_dir(tmp_path / "skills")
+    (tmp_path / "run.yaml").write_text("score:\n  batch_size: 8\n  use_images: false\n")
+    args = [
+        "score",
+        str(scored_prior),
+        "--skills",
+        str(skills),
+        "--steps",
+        "3",
+        "--beta",
+        "0.5",
+        "--seed",
+        "2",
+    ]
+    res = CliRunner().invoke(app, [*args, "--config", str(tmp_path / "run.yaml"), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["config"]["beta"] == 0.5 and len(doc["skills"]) == 4
