@@ -12,6 +12,8 @@ export SVT_LOG ?= 1
 export HF_HUB_OFFLINE ?= 1
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
+# torch + lerobot take ~40 s to import without bytecode caches: let Python write them.
+unexport PYTHONDONTWRITEBYTECODE
 
 # Python 3.12: $PYTHON312, then pyenv's 3.12.x, then python3.12 on PATH.
 PYTHON312 ?= $(shell \
@@ -39,7 +41,7 @@ $(VENV)/bin/python:
 $(STAMP): pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install -q --disable-pip-version-check uv || true
 	if [ -x $(VENV)/bin/uv ]; then \
-	  $(VENV)/bin/uv pip install -q --python $(PY) -e ".[dev]"; \
+	  $(VENV)/bin/uv pip install -q --compile-bytecode --python $(PY) -e ".[dev]"; \
 	else \
 	  $(PY) -m pip install -q -e ".[dev]"; \
 	fi

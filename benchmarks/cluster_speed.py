@@ -158,7 +158,7 @@ def main() -> None:
         if n <= args.max_embed or rate is None:
             with tempfile.TemporaryDirectory() as d:
                 emb = TextEmbedder(cache_dir=os.path.join(d, "a"))
-                emb.model  # load outside the timings  # noqa: B018
+                emb.model.encode(["warm up the model", "outside the timings"])  # load + first-call costs
                 t0 = time.perf_counter()
                 emb.embed(texts)
                 t_embed = time.perf_counter() - t0

@@ -165,15 +165,15 @@ class BenchConfig(StageConfig):
 BENCH_PRESETS: dict[str, dict[str, Any]] = {
     # `make demo`: the whole pipeline on 2 cores in about 20 minutes.
     "demo": {
-        "tasks": None,
+        "tasks": ["stove_on_and_pot_on_stove", "white_mug_in_microwave_and_close"],
         "methods": ["bc", "language", "br", "hsr"],
         "seeds": [0],
         "episodes": 10,
-        "prior_episodes_per_task": 6,
+        "prior_episodes_per_task": 5,
         "score_steps": 300,
-        "pretrain_steps": 600,
-        "finetune_steps": 600,
-        "max_targets": 3,
+        "pretrain_steps": 500,
+        "finetune_steps": 500,
+        "batch_size": 32,
     },
     # the documented full run (hours on 2 cores; minutes on a GPU machine)
     "full": {"seeds": [0, 1, 2], "episodes": 50, "prior_episodes_per_task": 20},
@@ -195,7 +195,7 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     return data
 
 
-def resolve(cls: type[C], config_file: Path | None = None, **overrides: Any) -> C:
+def resolve[C: StageConfig](cls: type[C], config_file: Path | None = None, **overrides: Any) -> C:
     """Build ``cls`` from its defaults, an optional YAML file, then non-``None`` overrides.
 
     A YAML file may hold the stage's keys at top level or under the stage's section name; when

@@ -85,7 +85,7 @@ def _force_progress() -> bool:
     return os.environ.get("HSR_CURATE_PROGRESS", "") == "1"
 
 
-def track(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
+def track[T](items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
     """Iterate with a progress bar."""
     if total is None and hasattr(items, "__len__"):
         total = len(items)  # type: ignore[arg-type]

@@ -104,9 +104,8 @@ class TextEmbedder:
         texts = list(mem)
         vecs = np.stack([mem[t] for t in texts]).astype(np.float32)
         self.cache_dir.mkdir(parents=True, exist_ok=True)
-        with atomic_file(self.cache_dir / "vectors.npy") as tmp:
-            with open(tmp, "wb") as fh:
-                np.save(fh, vecs)
+        with atomic_file(self.cache_dir / "vectors.npy") as tmp, open(tmp, "wb") as fh:
+            np.save(fh, vecs)
         with atomic_file(self.cache_dir / "texts.json") as tmp:
             tmp.write_text(json.dumps(texts))
 

@@ -22,7 +22,9 @@ def run_cli(*args: str):
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("info") / "tiny"
-    return make_synthetic_dataset(root, n_episodes=3, length=[5, 7, 9], tasks=("open the drawer", "push the can"))
+    return make_synthetic_dataset(
+        root, n_episodes=3, length=[5, 7, 9], tasks=("open the drawer", "push the can")
+    )
 
 
 def test_console_script_version_and_help():

@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-RESULT_COLUMNS = ["method", "task", "seed", "success_rate", "episodes", "retrieved_frames", "train_steps"]
+RESULT_COLUMNS = [
+    "method", "task", "seed", "success_rate", "progress", "episodes", "retrieved_frames", "train_steps",
+]  # fmt: skip
 
 # The paper's display names; unknown methods (ablations) keep their key.
 DISPLAY = {
@@ -27,7 +29,7 @@ DISPLAY = {
 }
 
 
-def summarize(df: pd.DataFrame) -> pd.DataFrame:
+def summarize(df: pd.DataFrame, metric: str = "success_rate") -> pd.DataFrame:
     """Per method × task: mean and std of success over seeds; plus an ``average`` task.
 
     The average is taken per seed over tasks first, then mean ± std over seeds — the paper's
@@ -35,9 +37,9 @@ def summarize(df: pd.DataFrame) -> pd.DataFrame:
     """
     if df.empty:
         raise ValueError("no results to summarise")
-    per = df.groupby(["method", "task"])["success_rate"].agg(["mean", "std", "count"]).reset_index()
-    avg_seed = df.groupby(["method", "seed"])["success_rate"].mean().reset_index()
-    avg = avg_seed.groupby("method")["success_rate"].agg(["mean", "std", "count"]).reset_index()
+    per = df.groupby(["method", "task"])[metric].agg(["mean", "std", "count"]).reset_index()
+    avg_seed = df.groupby(["method", "seed"])[metric].mean().reset_index()
+    avg = avg_seed.groupby("method")[metric].agg(["mean", "std", "count"]).reset_index()
     avg["task"] = "average"
     out = pd.concat([per, avg[per.columns]], ignore_index=True)
     out["std"] = out["std"].fillna(0.0)
@@ -49,12 +51,16 @@ def _order(methods: list[str]) -> list[str]:
     return known + sorted(m for m in methods if m not in DISPLAY)
 
 
-TITLE = "Success rate (%) on the embedded long-horizon targets"
+TITLES = {
+    "success_rate": "Success rate (%) on the embedded long-horizon targets",
+    "progress": "Subtask progress (%): share of a target's subtasks completed in order",
+}
 
 
-def to_markdown(df: pd.DataFrame, title: str = TITLE) -> str:
+def to_markdown(df: pd.DataFrame, metric: str = "success_rate", title: str | None = None) -> str:
     """Methods as rows, tasks as columns (+ average), ``mean ± std`` in percent, best bold."""
-    s = summarize(df)
+    title = title or TITLES.get(metric, metric)
+    s = summarize(df, metric)
     methods = _order(sorted(s["method"].unique()))
     tasks = sorted(t for t in s["task"].unique() if t != "average") + ["average"]
     best = s.groupby("task")["mean"].max().to_dict()
@@ -98,7 +104,7 @@ def bar_chart(df: pd.DataFrame, out: Path) -> Path:
     s = summarize(df)
     s = s[s["task"] == "average"].set_index("method")
     methods = _order(list(s.index))
-    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(methods), 3.6), dpi=120)
+    fig, ax = plt.subplots(figsize=(max(4.8, 1.2 + 0.9 * len(methods)), 3.6), dpi=120)
     colors = ["#d62728" if m == "hsr" else "#7f7f7f" for m in methods]
     ax.bar(
         [DISPLAY.get(m, m) for m in methods],
@@ -109,7 +115,7 @@ def bar_chart(df: pd.DataFrame, out: Path) -> Path:
     )
     ax.set_ylabel("average success (%)")
     ax.set_ylim(0, 100)
-    ax.set_title("Long-horizon targets: average success per method")
+    ax.set_title("Average success over targets (mean ± std over seeds)", fontsize=10)
     ax.grid(axis="y", alpha=0.3)
     plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
     fig.tight_layout()

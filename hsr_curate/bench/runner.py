@@ -245,10 +245,12 @@ def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
                         )  # fmt: skip
                     r = res.results[0]
                     ev = {"key": ev_key, "success_rate": r.success_rate, "successes": r.successes,
-                          "episodes": r.episodes, "mean_steps": r.mean_steps}  # fmt: skip
+                          "episodes": r.episodes, "mean_steps": r.mean_steps,
+                          "progress": r.progress}  # fmt: skip
                     write_text_atomic(ev_file, json.dumps(ev, indent=2))
                 rows.append({
                     "method": v.name, "task": spec.name, "seed": seed, "success_rate": ev["success_rate"],
+                    "progress": ev.get("progress", 0.0),
                     "episodes": ev["episodes"], "retrieved_frames": retrieved_frames,
                     "train_steps": cfg.pretrain_steps + cfg.finetune_steps,
                 })  # fmt: skip
@@ -266,6 +268,9 @@ def write_results(df: pd.DataFrame, out: Path) -> dict[str, Path]:
 
     paths = {"csv": out / "results.csv", "md": out / "results.md", "png": out / "results.png"}
     write_text_atomic(paths["csv"], df.to_csv(index=False))
-    write_text_atomic(paths["md"], to_markdown(df))
+    md = to_markdown(df)
+    if "progress" in df:
+        md += "\n" + to_markdown(df, "progress")
+    write_text_atomic(paths["md"], md)
     bar_chart(df, paths["png"])
     return paths

@@ -55,7 +55,9 @@ class FeatureMapping:
     def image_names(self) -> list[str]:
         return [k for k in self.keys if k.startswith("images.")]
 
-    def validate(self, features: dict[str, dict], where: str, required: tuple[str, ...] = ("state", "action")):
+    def validate(
+        self, features: dict[str, dict], where: str, required: tuple[str, ...] = ("state", "action")
+    ):
         """Raise a clear error naming dataset and key if a required feature is absent."""
         for canonical in required:
             keys = self.get(canonical)
@@ -82,7 +84,9 @@ class FeatureMapping:
         return out
 
 
-def load_mapping(spec: str | dict | FeatureMapping | None, features: dict[str, dict] | None = None) -> FeatureMapping:
+def load_mapping(
+    spec: str | dict | FeatureMapping | None, features: dict[str, dict] | None = None
+) -> FeatureMapping:
     """A preset name, a YAML file path, a dict, or None (auto: the first preset whose keys exist)."""
     if isinstance(spec, FeatureMapping):
         return spec

@@ -44,7 +44,11 @@ class Segment:
 def _to_numpy(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
     """Fixed-size list / list columns → 2-D array; scalar columns → 1-D."""
     arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
-    if pa.types.is_fixed_size_list(arr.type) or pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type):
+    if (
+        pa.types.is_fixed_size_list(arr.type)
+        or pa.types.is_list(arr.type)
+        or pa.types.is_large_list(arr.type)
+    ):
         n = len(arr)
         values = np.asarray(arr.flatten().to_numpy(zero_copy_only=False))
         return values.reshape(n, -1) if n else values.reshape(0, 0)
@@ -129,7 +133,9 @@ class Source:
         if not keys and canonical in self.features:
             keys = [canonical]
         if not keys:
-            raise DataError(f"{self.root}: no feature mapped to '{canonical}' (mapping '{self.mapping.name}')")
+            raise DataError(
+                f"{self.root}: no feature mapped to '{canonical}' (mapping '{self.mapping.name}')"
+            )
         for k in keys:
             if k not in self.features and k not in INDEX_COLUMNS:
                 raise DataError(f"{self.root}: feature '{k}' (for '{canonical}') not in dataset")
@@ -148,7 +154,8 @@ class Source:
             sel = self.episodes[self.episodes["episode_index"].isin(list(episodes))]
             pairs = sorted(set(zip(sel["data/chunk_index"], sel["data/file_index"], strict=True)))
             return [
-                self.root / self.meta.data_path.format(chunk_index=int(c), file_index=int(f)) for c, f in pairs
+                self.root / self.meta.data_path.format(chunk_index=int(c), file_index=int(f))
+                for c, f in pairs
             ]
         files = sorted((self.root / "data").rglob("*.parquet"))
         if not files:
@@ -187,7 +194,9 @@ class Source:
         for f in self.data_files(episodes):
             t = pq.read_table(f, columns=cols, memory_map=True)
             if episodes is not None:
-                t = t.filter(pc.is_in(t.column("episode_index"), value_set=pa.array(list(episodes), pa.int64())))
+                t = t.filter(
+                    pc.is_in(t.column("episode_index"), value_set=pa.array(list(episodes), pa.int64()))
+                )
             tables.append(t)
         table = pa.concat_tables(tables) if tables else pa.table({c: [] for c in cols})
         if table.num_rows:
@@ -209,8 +218,11 @@ class Source:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         return LeRobotDataset(
-            self.repo_id, root=self.root, revision=self.revision,
-            episodes=list(episodes) if episodes is not None else None, **kwargs,
+            self.repo_id,
+            root=self.root,
+            revision=self.revision,
+            episodes=list(episodes) if episodes is not None else None,
+            **kwargs,
         )
 
     def describe(self) -> dict:
@@ -226,14 +238,17 @@ class Source:
             "frames": self.num_frames,
             "tasks": int(self.meta.total_tasks),
             "features": {
-                k: {"dtype": ft.get("dtype"), "shape": list(ft.get("shape") or [])} for k, ft in self.features.items()
+                k: {"dtype": ft.get("dtype"), "shape": list(ft.get("shape") or [])}
+                for k, ft in self.features.items()
             },
             "mapping": self.mapping.name,
         }
 
 
 def _is_local_ref(ref: str) -> bool:
-    return ref.startswith(("/", "./", "../", "~")) or Path(ref).expanduser().exists() or not _REPO_ID.match(ref)
+    return (
+        ref.startswith(("/", "./", "../", "~")) or Path(ref).expanduser().exists() or not _REPO_ID.match(ref)
+    )
 
 
 def open_dataset(

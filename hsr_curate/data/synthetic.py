@@ -66,7 +66,11 @@ def make_synthetic_dataset(
                 for cam in cameras:
                     frame[f"observation.images.{cam}"] = frame_image(ep, t, image_shape)
             ds.add_frame(frame)
-            state = state + 0.05 * action[:state_dim].mean() + 0.01 * rng.normal(size=state_dim).astype(np.float32)
+            state = (
+                state
+                + 0.05 * action[:state_dim].mean()
+                + 0.01 * rng.normal(size=state_dim).astype(np.float32)
+            )
         ds.save_episode()
     ds.finalize()
     return Path(root)

@@ -27,6 +27,7 @@ class TaskResult:
     episodes: int
     successes: int
     mean_steps: float
+    progress: float = 0.0  # mean fraction of subtasks achieved (in order): partial credit on composites
 
     @property
     def success_rate(self) -> float:
@@ -41,11 +42,16 @@ class EvalResult:
     seconds: float = 0.0
 
     def per_task(self) -> dict[str, dict[str, float]]:
-        """task -> mean and std (over seeds) of the success rate."""
+        """task -> mean and std (over seeds) of the success rate, and mean subtask progress."""
         out: dict[str, dict[str, float]] = {}
         for name in dict.fromkeys(r.task for r in self.results):
             rates = np.array([r.success_rate for r in self.results if r.task == name])
-            out[name] = {"mean": float(rates.mean()), "std": float(rates.std())}
+            prog = np.array([r.progress for r in self.results if r.task == name])
+            out[name] = {
+                "mean": float(rates.mean()),
+                "std": float(rates.std()),
+                "progress": float(prog.mean()),
+            }
         return out
 
     @property
@@ -78,15 +84,16 @@ def run_episode(
     task: TaskSpec,
     reset_seed: int,
     max_steps: int,
-) -> tuple[bool, int]:
-    """One rollout; (success, steps)."""
+) -> tuple[bool, int, float]:
+    """One rollout; (success, steps, fraction of subtasks achieved)."""
     obs = env.reset(task, reset_seed)
     policy.reset()
+    n = len(task.subtasks)
     for t in range(max_steps):
         obs, success = env.step(policy.act(obs, task.instruction))
         if success:
-            return True, t + 1
-    return False, max_steps
+            return True, t + 1, 1.0
+    return False, max_steps, env.stage / n
 
 
 def evaluate(
@@ -116,17 +123,26 @@ def evaluate(
             for task in specs:
                 env = envs.get(task.scene) or envs.setdefault(task.scene, TabletopEnv(task.scene, image_size))
                 limit = max_steps or STEPS_PER_SUBTASK * len(task.subtasks)
-                wins, steps = 0, []
+                wins, steps, prog = 0, [], []
                 for e in range(episodes):
                     rs = episode_seed("eval", seed, index[task.name], e)
                     pol = policy(env, task, rs) if factory else policy  # type: ignore[operator]
-                    ok, n = run_episode(env, pol, task, rs, limit)
+                    ok, n, p = run_episode(env, pol, task, rs, limit)
                     wins += ok
                     steps.append(n)
+                    prog.append(p)
                     if on_episode:
                         on_episode()
                 out.results.append(
-                    TaskResult(task.name, task.instruction, seed, episodes, wins, float(np.mean(steps)))
+                    TaskResult(
+                        task.name,
+                        task.instruction,
+                        seed,
+                        episodes,
+                        wins,
+                        float(np.mean(steps)),
+                        float(np.mean(prog)),
+                    )
                 )
     finally:
         for env in envs.values():

@@ -88,7 +88,7 @@ def _print_table(summary: dict) -> None:
             str(s["n_frames"]),
             f"{s['mean_length']:.1f}",
             f"{s['cohesion']:.3f}",
-            "\n".join(e[:60] for e in s["examples"][:3]),
+            "\n".join(e[:60] for e in s["examples"][:5]),
         )
     out.print(t)
     curve = summary["k_selection"].get("curve")

@@ -98,10 +98,11 @@ def eval_cmd(
     if json_:
         print_json(res.to_dict() | {"policy": policy})
         return
-    t = Table("task", "success", "± std", title=f"{policy} on {suite} ({episodes} episodes x seeds {seeds})")
+    title = f"{policy} on {suite} ({episodes} episodes x seeds {seeds})"
+    t = Table("task", "success", "± std", "subtasks done", title=title)
     for name, v in res.per_task().items():
-        t.add_row(name, f"{100 * v['mean']:.1f}%", f"{100 * v['std']:.1f}")
-    t.add_row("[bold]average[/bold]", f"[bold]{100 * res.mean:.1f}%[/bold]", f"{100 * res.std:.1f}")
+        t.add_row(name, f"{100 * v['mean']:.1f}%", f"{100 * v['std']:.1f}", f"{100 * v['progress']:.0f}%")
+    t.add_row("[bold]average[/bold]", f"[bold]{100 * res.mean:.1f}%[/bold]", f"{100 * res.std:.1f}", "")
     out.print(t)
 
 

@@ -37,7 +37,6 @@ def _tiny_causal_lm(root):
     return root
 
 
-@pytest.mark.slow  # importing transformers + generate: ~10-40 s here
 def test_transformers_path_runs_and_never_crashes(tmp_path):
     pytest.importorskip("transformers")
     client = LocalChatClient(_tiny_causal_lm(tmp_path / "tiny"), temperature=0.0, max_new_tokens=8)

@@ -68,3 +68,20 @@ def test_rules_planner_against_skills(skills_dir):
     again = RulesPlanner(ss).propose("turn on the stove and put the pot on it", n=10)
     assert [p.subtasks for p in again.plans] == [p.subtasks for p in prop.plans]
     assert len(RulesPlanner(ss).propose("turn on the stove and put the pot on it", n=1).plans) == 1
+
+
+def test_benchmark_targets_map_to_their_true_skills(skills_dir):
+    """Every target of the embedded benchmark: the stated split, each subtask on its true skill family."""
+    from collections import Counter
+
+    from hsr_curate.sim.tasks import get_suite
+    from hsr_curate.skills.skillset import SkillSet
+
+    ss = SkillSet.load(skills_dir)
+    truth = {t.instruction: t.skills[0] for t in get_suite("prior")}
+    family = [Counter(truth[i] for i in s["instructions"]).most_common(1)[0][0] for s in ss.skills]
+    for t in get_suite("targets"):
+        subs = candidate_plans(t.instruction)[0][0]
+        assert len(subs) == len(t.subtasks), (t.instruction, subs)
+        idx, _ = ss.assign(subs)
+        assert [family[i] for i in idx] == [st.skill for st in t.subtasks], (t.instruction, subs)
