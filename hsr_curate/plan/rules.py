@@ -29,8 +29,11 @@ PRIOR_SPLIT = 1.0
 PRIOR_COORD_SWAP = 0.95
 PRIOR_PICK_PLACE_SPLIT = 0.85
 PRIOR_SWAP = 0.8
-PRIOR_PAIR_MERGE = 0.6
-PRIOR_MERGED = 0.5
+# A merged subtask asks one skill to do the work of several. Each clause boundary a candidate
+# erases costs a factor MERGE_PENALTY, so the undecomposed plan of an n-clause instruction gets
+# MERGE_PENALTY**(n-1): without it the Π C(s) term (every C <= 1) would favour fewer, vaguer
+# subtasks for long instructions, the opposite of what decomposition is for.
+MERGE_PENALTY = 0.2
 
 
 def _singular(word: str) -> str:
@@ -131,9 +134,9 @@ def candidate_plans(instruction: str) -> list[tuple[list[str], float]]:
             cands.append((split, PRIOR_PICK_PLACE_SPLIT))
     if n >= 3:
         for i in range(n - 1):
-            cands.append((texts[:i] + [f"{texts[i]} and {texts[i + 1]}"] + texts[i + 2 :], PRIOR_PAIR_MERGE))
+            cands.append((texts[:i] + [f"{texts[i]} and {texts[i + 1]}"] + texts[i + 2 :], MERGE_PENALTY))
     if n >= 2:
-        cands.append(([" ".join(instruction.lower().split()).rstrip(".")], PRIOR_MERGED))
+        cands.append(([" ".join(instruction.lower().split()).rstrip(".")], MERGE_PENALTY ** (n - 1)))
     seen, out = set(), []
     for subs, prior in cands:
         key = tuple(subs)

@@ -72,29 +72,57 @@ def generate_cmd(
 @sim_app.command("eval")
 def eval_cmd(
     policy: Annotated[str, typer.Option(help="Checkpoint dir with policy.json, or 'expert' / 'noop'.")],
-    suite: Suite = "targets",
-    task: Annotated[str | None, typer.Option(help="Comma-separated task names (default: all).")] = None,
+    suite: Annotated[
+        str,
+        typer.Option(
+            "--suite", help="prior, targets, or a LIBERO suite (libero_10, libero_90: extra 'libero')."
+        ),
+    ] = "targets",
+    task: Annotated[
+        str | None, typer.Option(help="Comma-separated task names (LIBERO: names or indices; default: all).")
+    ] = None,
     episodes: Annotated[int, typer.Option(help="Episodes per task and seed.")] = 50,
     seeds: Annotated[str, typer.Option(help="Comma-separated evaluation seeds.")] = "0,1,2",
-    image_size: Annotated[int, typer.Option(help="Camera size the policy was trained on.")] = 64,
-    max_steps: Annotated[int | None, typer.Option(help="Step limit (default 120 per subtask).")] = None,
+    image_size: Annotated[
+        int | None, typer.Option(help="Camera size the policy was trained on (default 64; LIBERO 256).")
+    ] = None,
+    max_steps: Annotated[
+        int | None,
+        typer.Option(help="Step limit (default 120 per subtask; LIBERO: lerobot's per-suite limit)."),
+    ] = None,
     json_: Json = False,
 ) -> None:
     """Closed-loop success rate per task (mean ± std over seeds)."""
     from rich.table import Table
 
     from hsr_curate.console import progress
-    from hsr_curate.sim.eval import ExpertPolicy, evaluate
     from hsr_curate.sim.policy import NoopPolicy, load_policy
-    from hsr_curate.sim.tasks import select_tasks
 
     names = _split(task)
     seed_list = _seeds(seeds)
-    pol = {"expert": ExpertPolicy, "noop": NoopPolicy()}.get(policy) or load_policy(policy)
-    total = len(select_tasks(suite, names)) * episodes * len(seed_list)
-    with progress() as p:
-        bar = p.add_task(f"eval {suite}", total=total, status="")
-        res = evaluate(pol, suite, names, episodes, seed_list, image_size, max_steps, lambda: p.advance(bar))
+    if suite.startswith("libero_"):  # the real LIBERO scenes (hsr_curate.sim.libero, optional extra)
+        from hsr_curate.sim.libero import evaluate_libero, libero_tasks
+
+        if policy == "expert":
+            raise HsrError("--policy: LIBERO ships no scripted expert; pass a checkpoint dir or 'noop'")
+        pol = NoopPolicy() if policy == "noop" else load_policy(policy)
+        total = len(libero_tasks(suite, names)[1]) * episodes * len(seed_list)
+        with progress() as p:
+            bar = p.add_task(f"eval {suite}", total=total, status="")
+            res = evaluate_libero(
+                pol, suite, names, episodes, seed_list, image_size or 256, max_steps, lambda: p.advance(bar)
+            )
+    else:
+        from hsr_curate.sim.eval import ExpertPolicy, evaluate
+        from hsr_curate.sim.tasks import select_tasks
+
+        pol = {"expert": ExpertPolicy, "noop": NoopPolicy()}.get(policy) or load_policy(policy)
+        total = len(select_tasks(suite, names)) * episodes * len(seed_list)
+        with progress() as p:
+            bar = p.add_task(f"eval {suite}", total=total, status="")
+            res = evaluate(
+                pol, suite, names, episodes, seed_list, image_size or 64, max_steps, lambda: p.advance(bar)
+            )
     if json_:
         print_json(res.to_dict() | {"policy": policy})
         return

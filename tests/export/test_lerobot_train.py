@@ -1,8 +1,8 @@
 """An exported subset trains with lerobot's own ``lerobot-train`` (ACT, CPU, 2 steps, offline).
 
-Slow: the console script spends ~35 s importing lerobot before its first step; measured 34-59 s
-per run on a loaded 2-core machine, which would eat half of this directory's test budget.
-Run with ``pytest -m slow tests/export``; it also needs ``accelerate`` (lerobot[training]).
+The console script spends most of its time importing lerobot: 13 s on an idle 2-core machine,
+34-59 s on a loaded one. ``accelerate`` (which lerobot-train needs) is a core dependency, so this
+runs in the default suite.
 """
 
 from __future__ import annotations
@@ -13,18 +13,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 LEROBOT_TRAIN = Path(sys.executable).parent / "lerobot-train"
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(
-    importlib.util.find_spec("accelerate") is None,
-    reason="lerobot-train needs accelerate (lerobot[training]), not installed",
-)
-@pytest.mark.skipif(not LEROBOT_TRAIN.exists(), reason="lerobot-train console script not in this venv")
 def test_lerobot_train_act_on_the_rerank_subset(retrieval_out, tmp_path):
+    assert importlib.util.find_spec("accelerate") is not None, "lerobot-train needs accelerate"
+    assert LEROBOT_TRAIN.exists(), f"{LEROBOT_TRAIN}: lerobot's console script is missing"
     subset = retrieval_out["out"] / "d_rerank"
     run_dir = tmp_path / "train"
     cmd = [

@@ -45,7 +45,7 @@ def test_scored_skills_drive_the_choice(capsys, tmp_path, skills_dir):
     ss = SkillSet.load(d)
     put = int(ss.assign(["put the ketchup in the basket"])[0][0])
     conf = {
-        i: {"L_val": 0, "H": 0, "L_norm": 0, "H_norm": 0, "C": 0.3 if i == put else 0.9, "n_val": 1}
+        i: {"L_val": 0, "H": 0, "L_norm": 0, "H_norm": 0, "C": 0.1 if i == put else 0.9, "n_val": 1}
         for i in range(ss.k)
     }
     update_confidence(d, conf)
@@ -56,7 +56,8 @@ def test_scored_skills_drive_the_choice(capsys, tmp_path, skills_dir):
         for s in p["subtasks"]:
             expect *= s["confidence"]
         assert p["score"] == pytest.approx(expect, abs=1e-5)
-    # an unreliable skill needed twice costs C^2: the one-step plan now wins
+    # a very unreliable skill needed twice costs C^2 (0.01), more than merging the clauses costs
+    # (MERGE_PENALTY = 0.2 on S_sem): the one-step plan now wins
     assert len(doc["chosen"]["subtasks"]) == 1
 
 
