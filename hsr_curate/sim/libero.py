@@ -23,7 +23,9 @@ openpi/OpenVLA dataset conversions flip both), and state = eef position (3) + ax
 quaternion (3) + the two finger joint positions (2). Actions go to LIBERO unchanged: eef delta
 position (3), delta rotation (3), gripper (-1 open, +1 close), the same convention as the embedded
 benchmark. LIBERO tasks have no subtask stages, so ``TaskResult.progress`` is the success rate.
-Rendering on CPU costs ~0.1-0.2 s per step, so a full 10 tasks x 50 episodes x 3 seeds run is hours.
+On CPU (llvmpipe EGL, 2 busy cores) a step costs ~0.16-0.19 s at 128-256 px (up to ~0.8 s under
+load) and each reset ~2.6 s: one 520-step LIBERO-10 episode is ~2-4 min, so the full 10 tasks x 50
+episodes x 3 seeds protocol is days of CPU; run subsets (``tasks``, ``episodes``) or on a GPU host.
 """
 
 from __future__ import annotations
