@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from hsr_curate import __version__
 from hsr_curate.cache import stable_hash
 from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveConfig, ScoreConfig, TrainConfig
 from hsr_curate.console import info
@@ -67,7 +68,8 @@ class _Stage:
     """A cached step: ``run(dir)`` is called only when ``dir/.key`` differs from ``key``."""
 
     def __init__(self, path: Path, key: str):
-        self.path, self.key = path, key
+        # the package version is part of every key: an upgrade recomputes instead of trusting old outputs
+        self.path, self.key = path, stable_hash(key, __version__)
 
     @property
     def done(self) -> bool:
