@@ -20,9 +20,9 @@ from hsr_curate.retrieve.frames import episode_rows, frame_rows, keep_count, n_f
 from hsr_curate.retrieve.language import language_stage
 
 
-def language_rows(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFrame, dict]:
-    """Stage ``lang`` rows (whole episodes) and the per-query facts for ``retrieval.json``."""
-    lang, per_query = language_stage(
+def _language(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFrame, list[dict]]:
+    """The language stage with this context's settings (top M, floor, skill gates)."""
+    return language_stage(
         ctx.prior_episodes,
         queries,
         ctx.cfg.top_episodes,
@@ -30,6 +30,11 @@ def language_rows(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFra
         ctx.cfg.min_similarity,
         gates=ctx.gates(queries),
     )
+
+
+def language_rows(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFrame, dict]:
+    """Stage ``lang`` rows (whole episodes) and the per-query facts for ``retrieval.json``."""
+    lang, per_query = _language(ctx, queries)
     if lang.empty:
         raise HsrError(
             "--plan: no subtask (nor the instruction) matches any prior episode; nothing to retrieve"
@@ -74,14 +79,7 @@ def hsr_frame_budget(ctx: RetrievalContext) -> tuple[int, str]:
     if ctx.cfg.budget_frames:
         return int(ctx.cfg.budget_frames), "budget_frames"
     queries = ctx.subtasks if ctx.subtasks and ctx.cfg.decompose else [ctx.demos.task]
-    lang, _ = language_stage(
-        ctx.prior_episodes,
-        queries,
-        ctx.cfg.top_episodes,
-        ctx.embedder,
-        ctx.cfg.min_similarity,
-        gates=ctx.gates(queries),
-    )
+    lang, _ = _language(ctx, queries)
     if lang.empty:
         lang_frames = int(round(np.mean(ctx.prior_episodes["length"]) * len(queries)))
     else:
