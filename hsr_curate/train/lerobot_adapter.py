@@ -116,7 +116,7 @@ def train_lerobot(
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
     from hsr_curate.console import progress
-    from hsr_curate.train.two_stage import RunResult
+    from hsr_curate.train.two_stage import RunResult, describe_stages
 
     kind = config.policy.split(":", 1)[1]
     torch.manual_seed(config.seed)
@@ -204,17 +204,7 @@ def train_lerobot(
         mode=config.mode,
         policy=config.policy,
         total_steps=step,
-        stages=[
-            {
-                "name": p.name,
-                "steps": p.steps,
-                "datasets": {
-                    n: {"weight": w, "frames": len(datasets[n]), "episodes": int(srcs[n].num_episodes)}
-                    for n, w in p.parts
-                },
-            }
-            for p in plans
-        ],
+        stages=describe_stages(plans, {n: len(d) for n, d in datasets.items()}, srcs),
         final_loss=log[-1]["loss"] if log else None,
         samples_per_s=done_here * config.batch_size / max(secs, 1e-9),
         resumed_from=resumed,

@@ -59,6 +59,21 @@ class RunResult:
         return d
 
 
+def describe_stages(plans: list[StagePlan], frames: dict[str, int], srcs: dict[str, Source]) -> list[dict]:
+    """What each stage trained on, for ``run.json`` (shared by every training backend)."""
+    return [
+        {
+            "name": p.name,
+            "steps": p.steps,
+            "datasets": {
+                n: {"weight": w, "frames": frames[n], "episodes": int(srcs[n].num_episodes)}
+                for n, w in p.parts
+            },
+        }
+        for p in plans
+    ]
+
+
 def plan_stages(config: TrainConfig, available: set[str]) -> list[StagePlan]:
     """The stage plan for ``config.mode`` given which datasets exist (``target`` always does)."""
     total = config.pretrain_steps + config.finetune_steps
@@ -240,17 +255,7 @@ def _train_bundled(
         res = fit(
             pool, stages, cfg, norm, opts, work, init_state, on_step if show_progress else None, stop_after
         )
-    stage_info = [
-        {
-            "name": p.name,
-            "steps": p.steps,
-            "datasets": {
-                n: {"weight": w, "frames": len(rng[n]), "episodes": int(srcs[n].num_episodes)}
-                for n, w in p.parts
-            },
-        }
-        for p in plans
-    ]
+    stage_info = describe_stages(plans, {n: len(rng[n]) for n in rng}, srcs)
     result = RunResult(
         out=out,
         mode=config.mode,
