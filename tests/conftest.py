@@ -93,3 +93,27 @@ def sim_prior(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def sim_targets(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The target suite: every composite task x 5 expert demos, 32x32 images."""
     return _sim_dataset("targets", SIM_TARGET_DEMOS, tmp_path_factory.mktemp("sim") / "targets")
+
+
+def _load_retrieval_fixture():
+    """Register tests/publish/retrieval_fixture.py as one module (``hsr_tests_retrieval_fixture``)
+    for tests/publish and tests/export, so its OUT_DIR is built once per session."""
+    import importlib.util
+    import sys
+
+    name = "hsr_tests_retrieval_fixture"
+    if name not in sys.modules:
+        path = Path(__file__).parent / "publish" / "retrieval_fixture.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        sys.modules[name] = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(sys.modules[name])
+    return sys.modules[name]
+
+
+_retrieval_fixture = _load_retrieval_fixture()
+
+
+@pytest.fixture(scope="session")
+def retrieval_out(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A small retrieval OUT_DIR (d_lang, d_rerank, manifest, retrieval.json) to publish/export."""
+    return _retrieval_fixture.shared_out(tmp_path_factory)
