@@ -45,6 +45,21 @@ class EmbedderConfig(StageConfig):
     cache_dir: Path | None = None  # None: hsr_curate.cache.cache_root()/embeddings
 
 
+class EngineConfig(StageConfig):
+    """Where shard jobs run (``--engine``): in this process, or on Ray Data workers (issue #8).
+
+    Results are identical on both engines; ``shard_frames`` fixes the shard plan and therefore
+    what a resumed run can reuse.
+    """
+
+    name: Literal["local", "ray"] = "local"
+    workers: int | None = Field(default=None, ge=1)  # ray: concurrent tasks (default: cluster CPUs)
+    address: str | None = None  # ray: an existing cluster ("auto", "ray://host:10001"); None: local
+    shard_frames: int = Field(default=65536, ge=1)
+    features: Path | None = None  # latent store; None: cache_root()/features/<prior+encoder hash>
+    remote_base: str | None = None  # workers read data files from here (hf://datasets/o/n@rev, s3://...)
+
+
 class ClusterConfig(StageConfig):
     section: str = Field(default="cluster", exclude=True, repr=False)
     k: int | Literal["auto"] = PAPER_K
@@ -54,6 +69,7 @@ class ClusterConfig(StageConfig):
     weight_by_episodes: bool = False
     features: Literal["skill", "plain"] = "skill"
     embedder: EmbedderConfig = Field(default_factory=EmbedderConfig)
+    engine: EngineConfig = Field(default_factory=EngineConfig)
 
 
 class ScoreConfig(StageConfig):
@@ -106,6 +122,7 @@ class RetrieveConfig(StageConfig):
     min_similarity: float = 0.25  # a plan subtask under this best cosine "matches nothing"
     skill_gate: bool = True  # restrict each subtask to its skill's episodes when the plan names skills
     embedder: EmbedderConfig = Field(default_factory=EmbedderConfig)
+    engine: EngineConfig = Field(default_factory=EngineConfig)
 
 
 class TrainConfig(StageConfig):

@@ -30,3 +30,21 @@ def invoke(*args: str) -> CliResult:
         except SystemExit as ex:
             code = ex.code if isinstance(ex.code, int) else (0 if ex.code is None else 1)
     return CliResult(code, o.getvalue(), e.getvalue())
+
+
+class FlakyJob:
+    """An engine job that fails the first call per item (a marker file records it), then returns
+    ``item * 10``: a transient worker fault, for testing retries on any engine. Lives in the package
+    because Ray workers import jobs by module, and test modules are not importable there."""
+
+    def __init__(self, root) -> None:
+        from pathlib import Path
+
+        self.root = Path(root)
+
+    def __call__(self, item: int) -> int:
+        marker = self.root / f"seen-{item}"
+        if not marker.exists():
+            marker.write_text("1")
+            raise RuntimeError(f"transient failure on {item}")
+        return item * 10

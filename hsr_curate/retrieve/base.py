@@ -105,13 +105,18 @@ class RetrievalContext:
 
     # -- shared features (computed once per context) --------------------------------------------
     @cached_property
+    def engine(self):
+        """Where shard jobs run (``--engine``); every result is identical across engines."""
+        from hsr_curate.scale.options import engine_from
+
+        return engine_from(self.cfg.engine)
+
+    @cached_property
     def embedder(self):
-        from hsr_curate.text import TextEmbedder, get_embedder
+        from hsr_curate.scale.jobs import ShardedEmbedder
 
         e = self.cfg.embedder
-        if e.cache_dir is None and e.batch_size == 256:
-            return get_embedder(e.model)
-        return TextEmbedder(e.model, cache_dir=e.cache_dir, batch_size=e.batch_size)
+        return ShardedEmbedder(e.model, engine=self.engine, cache_dir=e.cache_dir, chunk_size=e.batch_size)
 
     @cached_property
     def encoder(self):
@@ -126,20 +131,24 @@ class RetrievalContext:
         return self.encoder.transform(behavior_features(self.demos.state, self.demos.action))
 
     @cached_property
+    def prior_shards(self):
+        """The prior's shard plan + latent job: rerank and BR score shard by shard, then merge."""
+        from hsr_curate.scale.jobs import PriorShards, default_store
+
+        e = self.cfg.engine
+        store = e.features or default_store(self.prior, self.encoder)
+        return PriorShards.build(self.prior, self.encoder, self.engine, store, e.shard_frames, e.remote_base)
+
+    def behavior_top_k(self, k: int, episodes: list[int] | None = None) -> dict:
+        """Exact top-``k`` prior frames by s(f) (within ``episodes``), as a distributed top-k."""
+        return self.prior_shards.top_k(self.target_latents, k, episodes)
+
+    @cached_property
     def prior_latents(self):
         """Latents of every prior frame, streamed in batches (bounded memory at 10M frames)."""
         from hsr_curate.retrieve.behavior import encode_source
 
         return encode_source(self.prior, self.encoder)
-
-    def latents_for(self, episodes: list[int]):
-        from hsr_curate.retrieve.behavior import encode_source
-
-        if "prior_latents" in self.__dict__:  # already have everything: slice instead of re-reading
-            lat = self.prior_latents
-            keep = np.isin(lat.episode_index, np.asarray(episodes, dtype=np.int64))
-            return lat.take(keep)
-        return encode_source(self.prior, self.encoder, episodes=episodes)
 
     @property
     def prior_episodes(self) -> pd.DataFrame:

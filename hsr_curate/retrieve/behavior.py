@@ -26,6 +26,9 @@ from hsr_curate.errors import ConfigError, DataError
 from hsr_curate.fsutil import atomic_dir
 
 ENCODE_BATCH = 65536
+#: blocks smaller than this are zero-padded: BLAS takes another code path for very few rows (GEMV),
+#: whose float results differ in the last bits, and a frame's latent must not depend on its batch
+MIN_BLOCK = 64
 
 
 @dataclass(frozen=True)
@@ -152,8 +155,12 @@ class BehaviorEncoder:
         out = []
         with torch.inference_mode():
             for i in range(0, len(x), ENCODE_BATCH):
-                mu, _ = self.model_.encode(torch.from_numpy(self._norm(x[i : i + ENCODE_BATCH])))
-                out.append(mu.numpy())
+                xb = self._norm(x[i : i + ENCODE_BATCH])
+                n = len(xb)
+                if n < MIN_BLOCK:
+                    xb = np.concatenate([xb, np.zeros((MIN_BLOCK - n, xb.shape[1]), np.float32)])
+                mu, _ = self.model_.encode(torch.from_numpy(xb))
+                out.append(mu.numpy()[:n])
         return (
             np.concatenate(out).astype(np.float32) if out else np.zeros((0, self.params.latent), np.float32)
         )
@@ -172,6 +179,26 @@ class BehaviorEncoder:
             "history": self.history_,
         }
         (directory / "encoder.json").write_text(json.dumps(meta, indent=1))
+
+    def to_bytes(self) -> bytes:
+        """The fitted encoder as one self-contained blob (how it travels to remote workers)."""
+        from safetensors.torch import save
+
+        meta = {"params": asdict(self.params), "mean": self.mean_.tolist(), "std": self.std_.tolist()}
+        weights = save({k: v.contiguous() for k, v in self.model_.state_dict().items()})
+        return json.dumps(meta).encode() + b"\n" + weights
+
+    @classmethod
+    def from_bytes(cls, blob: bytes) -> BehaviorEncoder:
+        from safetensors.torch import load
+
+        head, weights = blob.split(b"\n", 1)
+        meta = json.loads(head)
+        enc = cls(VAEParams(**meta["params"])).set_stats(np.array(meta["mean"]), np.array(meta["std"]))
+        model = _build(len(meta["mean"]), enc.params)
+        model.load_state_dict(load(weights))
+        enc.model_ = model.eval()
+        return enc
 
     @classmethod
     def load(cls, directory: Path) -> BehaviorEncoder:

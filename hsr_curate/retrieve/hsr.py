@@ -15,8 +15,7 @@ import pandas as pd
 
 from hsr_curate.errors import HsrError
 from hsr_curate.retrieve.base import RetrievalContext, Selection
-from hsr_curate.retrieve.behavior import nearest_target_score
-from hsr_curate.retrieve.frames import episode_rows, frame_rows, keep_count, n_frames, top_k
+from hsr_curate.retrieve.frames import episode_rows, frame_rows, keep_count, n_frames
 from hsr_curate.retrieve.language import language_stage
 
 
@@ -45,13 +44,16 @@ def language_rows(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFra
 
 
 def rerank_rows(ctx: RetrievalContext, lang: pd.DataFrame) -> pd.DataFrame:
-    """Top F% of ``lang``'s frames by behaviour similarity to the target demos, as segments."""
-    lat = ctx.latents_for(lang["episode_index"].tolist())
-    scores = nearest_target_score(lat.z, ctx.target_latents)
-    keep = top_k(scores, keep_count(ctx.cfg.keep_frames, len(lat)))
+    """Top F% of ``lang``'s frames by behaviour similarity to the target demos, as segments.
+
+    Scored shard by shard (per-shard top-k, then an exact merge), so memory stays bounded and
+    ``--engine ray`` spreads the VAE encoding over workers with an identical result.
+    """
+    k = keep_count(ctx.cfg.keep_frames, n_frames(lang))
+    top = ctx.behavior_top_k(k, lang["episode_index"].tolist())
     sub_of = pd.Series(lang["subtask"].to_numpy(), index=lang["episode_index"].to_numpy())
-    ep = lat.episode_index[keep]
-    return frame_rows(ep, lat.frame_index[keep], scores[keep], "rerank", subtask=sub_of.loc[ep].to_numpy())
+    ep = top["episode_index"]
+    return frame_rows(ep, top["frame_index"], top["score"], "rerank", subtask=sub_of.loc[ep].to_numpy())
 
 
 class HSR:

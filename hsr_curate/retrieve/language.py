@@ -2,8 +2,9 @@
 
 Instructions are embedded once per *distinct* string (a prior has far fewer tasks than episodes)
 with the same embedder clustering uses, then every episode inherits its instruction's vector, and
-faiss ``IndexFlatIP`` over the normalised vectors gives exact cosine top-M per query. The union over
-queries keeps, per episode, the best query as its attribution and every matching query in
+faiss over the normalised vectors (Flat, exact; IVF above a documented size) gives cosine top-M per
+query. The union over queries keeps, per episode, the best query as its attribution and every
+matching query in
 ``subtasks``.
 """
 
@@ -28,13 +29,14 @@ def episode_vectors(episodes: pd.DataFrame, embedder) -> np.ndarray:
 
 
 def cosine_top_m(vectors: np.ndarray, queries: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """(similarity [q, m], row index [q, m]) of the ``m`` nearest rows per query, exact."""
-    import faiss
+    """(similarity [q, m], row index [q, m]) of the ``m`` nearest rows per query.
 
-    index = faiss.IndexFlatIP(vectors.shape[1])
-    index.add(np.ascontiguousarray(vectors, dtype=np.float32))
-    sim, idx = index.search(np.ascontiguousarray(queries, dtype=np.float32), m)
-    return sim, idx
+    Exact (faiss Flat) up to :data:`hsr_curate.scale.index.IVF_MIN_ROWS` episodes, IVF above
+    (recall measured against Flat in ``tests/scale/test_index.py``, ``benchmarks/index_recall.py``).
+    """
+    from hsr_curate.scale.index import build_index
+
+    return build_index(vectors, kind="auto").search(queries, m)
 
 
 def language_stage(

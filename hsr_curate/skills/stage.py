@@ -86,12 +86,17 @@ def run_cluster(
 ) -> dict:
     """The whole stage; returns the summary the verb prints."""
     from hsr_curate.data import open_dataset
-    from hsr_curate.text import TextEmbedder
+    from hsr_curate.scale.jobs import ShardedEmbedder
+    from hsr_curate.scale.options import engine_from
 
     src = open_dataset(prior)
     episodes = episode_table(src.episodes, f"{src.root}/meta/episodes")
-    emb = TextEmbedder(
-        cfg.embedder.model, cache_dir=cfg.embedder.cache_dir, batch_size=cfg.embedder.batch_size
+    # instruction embeddings run as engine jobs (--engine ray: on Ray workers), identical either way
+    emb = ShardedEmbedder(
+        cfg.embedder.model,
+        engine=engine_from(cfg.engine),
+        cache_dir=cfg.embedder.cache_dir,
+        chunk_size=cfg.embedder.batch_size,
     )
     source = {"root": str(src.root), "repo_id": src.repo_id, "revision": src.revision}
     ss, ep_sk, c = build_skillset(episodes, cfg, emb, source)

@@ -14,6 +14,7 @@ from typing import Annotated
 import typer
 
 from hsr_curate.console import out, print_json
+from hsr_curate.scale.options import EngineOpt, RayAddressOpt, WorkersOpt, engine_overrides
 
 
 def _k(value: str | None) -> int | str | None:
@@ -41,6 +42,9 @@ def cluster(
     ] = None,
     plot: Annotated[bool, typer.Option(help="Write skills_map.png (PCA of instruction features).")] = False,
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'cluster' section.")] = None,
+    engine: EngineOpt = None,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
     overwrite: Annotated[bool, typer.Option(help="Replace existing outputs.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
 ) -> None:
@@ -56,6 +60,7 @@ def cluster(
         features=features,
         weight_by_episodes=weight_by_episodes,
         **{"embedder.model": model},
+        **engine_overrides(engine, workers, ray_address, None),
     )
     summary = run_cluster(prior, out_dir, cfg, overwrite=overwrite, materialize=materialize, plot=plot)
     if json_:

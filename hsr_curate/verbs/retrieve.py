@@ -8,6 +8,14 @@ from typing import Annotated
 import typer
 
 from hsr_curate.console import out, print_json
+from hsr_curate.scale.options import (
+    EngineOpt,
+    RayAddressOpt,
+    RemoteBaseOpt,
+    ShardFramesOpt,
+    WorkersOpt,
+    engine_overrides,
+)
 
 METHOD_HELP = "hsr | random | all | language | br | iwr | strap (flow: not available offline)"
 
@@ -52,6 +60,14 @@ def retrieve(
     ] = None,
     revision: Annotated[str | None, typer.Option("--revision", help="Hub revision of the prior.")] = None,
     config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'retrieve').")] = None,
+    engine: EngineOpt = None,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    shard_frames: ShardFramesOpt = None,
+    remote_base: RemoteBaseOpt = None,
+    features: Annotated[
+        Path | None, typer.Option("--features", help="Latent store (from `encode --features`) to reuse.")
+    ] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it exists.")] = False,
     report: Annotated[bool, typer.Option("--report", help="Also write the retrieved-data report.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
@@ -72,6 +88,7 @@ def retrieve(
         decompose=False if no_decompose else None,
         rerank=False if no_rerank else None,
         skill_gate=False if no_skill_gate else None,
+        **engine_overrides(engine, workers, ray_address, shard_frames, remote_base, features),
     )
     res = run(
         prior,
@@ -114,14 +131,34 @@ def encode(
         str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
     ] = None,
     retrain: Annotated[bool, typer.Option("--retrain", help="Ignore a cached encoder.")] = False,
+    features: Annotated[
+        Path | None,
+        typer.Option("--features", help="Also write every frame's latent here (sharded parquet + manifest)."),
+    ] = None,
+    engine: EngineOpt = None,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
+    shard_frames: ShardFramesOpt = None,
+    remote_base: RemoteBaseOpt = None,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
 ) -> None:
-    """Train (or find in the cache) the behaviour VAE that rerank, br, iwr and strap use."""
+    """Train (or find in the cache) the behaviour VAE; with --features, encode the whole prior.
+
+    The encoding runs shard by shard on the chosen engine; finished shards are kept, so a re-run
+    after a failure resumes. Pass the same --features to retrieve to reuse the latents.
+    """
     from hsr_curate.config import RetrieveConfig, resolve
     from hsr_curate.data import open_dataset
     from hsr_curate.retrieve.behavior import VAEParams, encoder_dir, get_encoder
 
-    cfg = resolve(RetrieveConfig, config, vae_epochs=epochs, vae_latent=latent, seed=seed)
+    cfg = resolve(
+        RetrieveConfig,
+        config,
+        vae_epochs=epochs,
+        vae_latent=latent,
+        seed=seed,
+        **engine_overrides(engine, workers, ray_address, shard_frames, remote_base, features),
+    )
     src = open_dataset(prior, mapping=mapping)
     params = VAEParams.from_config(cfg)
     d = encoder_dir(src, params)
@@ -134,10 +171,21 @@ def encode(
         "params": vars(params),
         "final_loss": enc.history_[-1] if enc.history_ else None,
     }
+    if features is not None:
+        from hsr_curate.scale.encode import encode_prior
+
+        res["features"] = encode_prior(src, enc, cfg.engine)
     if json_:
         print_json(res)
-    else:
-        out.print(f"behaviour encoder {'(cached) ' if cached else ''}at {d}; final loss {res['final_loss']}")
+        return
+    out.print(f"behaviour encoder {'(cached) ' if cached else ''}at {d}; final loss {res['final_loss']}")
+    if features is not None:
+        f = res["features"]
+        out.print(
+            f"latents of {f['frames']} frames in {f['shards']} shards at {f['dir']} "
+            f"({f['computed']} computed, {f['reused']} reused; {f['engine']} engine, "
+            f"{f['frames_per_s']:.0f} frames/s)"
+        )
 
 
 def register(app: typer.Typer) -> None:

@@ -8,8 +8,7 @@ so retrieved sizes are comparable.
 from __future__ import annotations
 
 from hsr_curate.retrieve.base import RetrievalContext, Selection
-from hsr_curate.retrieve.behavior import nearest_target_score, score_source
-from hsr_curate.retrieve.frames import frame_rows, top_k
+from hsr_curate.retrieve.frames import frame_rows
 from hsr_curate.retrieve.hsr import hsr_frame_budget
 
 
@@ -20,15 +19,6 @@ class BehaviorRetrieval:
 
     def select(self, ctx: RetrievalContext) -> Selection:
         budget, basis = hsr_frame_budget(ctx)
-        if "prior_latents" in ctx.__dict__:  # another method already encoded the prior
-            lat = ctx.prior_latents
-            scores, ep, fr = (
-                nearest_target_score(lat.z, ctx.target_latents),
-                lat.episode_index,
-                lat.frame_index,
-            )
-        else:  # streamed: only scores stay in memory
-            scores, ep, fr = score_source(ctx.prior, ctx.encoder, ctx.target_latents)
-        keep = top_k(scores, min(budget, len(scores)))
-        rows = frame_rows(ep[keep], fr[keep], scores[keep], "lang")
+        top = ctx.behavior_top_k(min(budget, ctx.prior.num_frames))  # sharded, streamed, exact
+        rows = frame_rows(top["episode_index"], top["frame_index"], top["score"], "lang")
         return Selection(rows, {"budget_frames": budget, "budget_basis": basis})

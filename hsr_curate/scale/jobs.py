@@ -1,0 +1,269 @@
+"""The shard jobs both engines run: VAE latents, per-shard behaviour top-k, instruction embeddings.
+
+Every job is a small picklable dataclass (the encoder travels as bytes, the text model as a path),
+so a Ray worker needs nothing but ``hsr_curate`` and read access to the data. Results depend only
+on the shard's content and the job's parameters — never on the engine, the worker or the batch the
+shard happened to share — which is what makes the ``ray`` engine's output equal the ``local`` one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from hsr_curate.cache import cache_root, stable_hash
+from hsr_curate.scale.engine import Engine, LocalEngine
+from hsr_curate.scale.shards import FrameShard, column_numpy, plan_shards, read_shard, source_urls
+from hsr_curate.scale.store import ShardStore, latents_table, read_latents
+
+INDEX_COLS = ("index", "episode_index", "frame_index")
+
+
+@lru_cache(maxsize=4)
+def _encoder(blob: bytes):
+    from hsr_curate.retrieve.behavior import BehaviorEncoder
+
+    return BehaviorEncoder.from_bytes(blob)
+
+
+# ---- VAE latents ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LatentJob:
+    """Latents of a shard's frames; persisted in ``store`` (when given) under a content key."""
+
+    encoder: bytes
+    state_cols: tuple[str, ...]
+    action_cols: tuple[str, ...]
+    store: str | None = None
+
+    @property
+    def job_key(self) -> str:
+        return stable_hash("latents/v1", self.encoder, self.state_cols, self.action_cols)
+
+    def key(self, shard: FrameShard) -> str:
+        return shard.key(self.job_key)
+
+    def has(self, shard: FrameShard) -> bool:
+        return bool(self.store) and ShardStore(self.store).has(self.key(shard))
+
+    def compute(self, shard: FrameShard) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(index, episode_index, frame_index, z) of the shard, from the store when it is there."""
+        k = self.key(shard)
+        st = ShardStore(self.store) if self.store else None
+        if st is not None and st.has(k):
+            return read_latents(st.read(k))
+        t = read_shard(shard, [*INDEX_COLS, *dict.fromkeys((*self.state_cols, *self.action_cols))])
+        x = np.concatenate([column_numpy(t, self.state_cols), column_numpy(t, self.action_cols)], axis=1)
+        z = _encoder(self.encoder).transform(x)
+        ids = tuple(t.column(c).to_numpy().astype(np.int64) for c in INDEX_COLS)
+        if st is not None:
+            st.write(k, latents_table(*ids, z))
+        return (*ids, z)
+
+    def __call__(self, shard: FrameShard) -> dict:
+        k = self.key(shard)
+        if self.has(shard):
+            return {"shard": shard.shard_id, "key": k, "rows": shard.rows, "computed": False}
+        self.compute(shard)
+        return {"shard": shard.shard_id, "key": k, "rows": shard.rows, "computed": True}
+
+
+# ---- behaviour top-k ------------------------------------------------------------------------------
+def stable_top(score: np.ndarray, index: np.ndarray, k: int) -> np.ndarray:
+    """Positions of the ``k`` best rows: highest score first, ties by lowest global frame index.
+
+    A total order, so per-shard top-k followed by this merge equals one global top-k exactly.
+    """
+    order = np.lexsort((index, -score))
+    return order[:k]
+
+
+@dataclass(frozen=True)
+class TopKJob:
+    """Per shard: s(f) = max_j −‖z_f − z_j^target‖₂ over the frames of ``episodes`` (all: None), top ``k``."""
+
+    latents: LatentJob
+    z_target: np.ndarray
+    k: int
+    episodes: np.ndarray | None = None
+
+    def __call__(self, shard: FrameShard) -> dict:
+        from hsr_curate.retrieve.behavior import nearest_target_score
+
+        e = np.zeros(0, np.int64)
+        empty = {"index": e, "episode_index": e, "frame_index": e, "score": np.zeros(0), "scored": 0}
+        if self.episodes is not None and not self.latents.has(shard):
+            ep_only = read_shard(shard, ["episode_index"]).column("episode_index").to_numpy()
+            if not np.isin(ep_only, self.episodes).any():
+                return empty  # nothing of D_lang here: skip reading and encoding the shard
+        idx, ep, fr, z = self.latents.compute(shard)
+        if self.episodes is not None:
+            m = np.isin(ep, self.episodes)
+            idx, ep, fr, z = idx[m], ep[m], fr[m], z[m]
+        if len(idx) == 0:
+            return empty
+        sc = nearest_target_score(z, self.z_target)
+        top = stable_top(sc, idx, self.k)
+        return {
+            "index": idx[top],
+            "episode_index": ep[top],
+            "frame_index": fr[top],
+            "score": sc[top],
+            "scored": len(idx),
+        }
+
+
+def merge_top_k(parts: Sequence[dict], k: int) -> dict:
+    """Global top-``k`` from per-shard top-``k`` lists (same total order as :func:`stable_top`)."""
+    cat = {
+        c: np.concatenate([p[c] for p in parts]) for c in ("index", "episode_index", "frame_index", "score")
+    }
+    top = stable_top(cat["score"], cat["index"], k)
+    out = {c: v[top] for c, v in cat.items()}
+    out["scored"] = int(sum(p["scored"] for p in parts))
+    return out
+
+
+# ---- prior-level entry points --------------------------------------------------------------------
+@dataclass
+class PriorShards:
+    """A prior's shard plan and the latent job over it (what encode / rerank / BR share)."""
+
+    shards: list[FrameShard]
+    latents: LatentJob
+    engine: Engine = field(default_factory=LocalEngine)
+
+    @classmethod
+    def build(
+        cls,
+        src,
+        encoder,
+        engine: Engine | None = None,
+        store: str | Path | None = None,
+        shard_frames: int | None = None,
+        remote_base: str | None = None,
+    ) -> PriorShards:
+        from hsr_curate.scale.shards import SHARD_FRAMES
+
+        shards = plan_shards(source_urls(src, remote_base), shard_frames or SHARD_FRAMES)
+        job = LatentJob(
+            encoder.to_bytes(),
+            tuple(src.keys("state")),
+            tuple(src.keys("action")),
+            str(store) if store else None,
+        )
+        return cls(shards, job, engine or LocalEngine())
+
+    def encode(self) -> list[dict]:
+        """Latents of every shard into the store (finished shards are skipped)."""
+        return self.engine.map(self.latents, self.shards, desc="encode shards")
+
+    def top_k(self, z_target: np.ndarray, k: int, episodes: Sequence[int] | None = None) -> dict:
+        eps = None if episodes is None else np.unique(np.asarray(list(episodes), np.int64))
+        job = TopKJob(self.latents, np.ascontiguousarray(z_target, np.float32), int(k), eps)
+        parts = self.engine.map(job, self.shards, desc="rerank shards")
+        return merge_top_k(parts, int(k))
+
+
+def default_store(src, encoder) -> Path:
+    """Where a prior's latents live unless ``--features`` says otherwise (content-keyed)."""
+    return cache_root() / "features" / stable_hash(str(src.root.resolve()), encoder.to_bytes(), length=16)
+
+
+# ---- instruction embeddings -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class EmbedJob:
+    """Embeddings of one chunk of distinct strings (a chunk is a fixed slice of the sorted set)."""
+
+    model_ref: str
+
+    def __call__(self, chunk: tuple[str, ...]) -> np.ndarray:
+        import torch
+
+        from hsr_curate.text import _load
+
+        model = _load(self.model_ref)
+        # one thread: a transformer's small-batch kernels round differently with the thread count,
+        # and a Ray worker has one; embedding distinct instructions is never the bottleneck
+        before = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            v = model.encode(list(chunk), batch_size=len(chunk), normalize_embeddings=True)
+        finally:
+            torch.set_num_threads(before)
+        return np.asarray(v, np.float32)
+
+
+class ShardedEmbedder:
+    """The :class:`~hsr_curate.text.TextEmbedder` interface, computed as engine jobs over chunks.
+
+    Why not the per-string cache: a transformer's output for a string moves in the 7th digit with
+    the batch it is padded into, so per-string caching makes results depend on history. Here the
+    distinct strings are sorted and cut into fixed chunks of ``chunk_size``; a chunk's vectors are
+    a pure function of its strings, cached under their hash, and identical on every engine.
+    """
+
+    def __init__(
+        self,
+        model: str | None = None,
+        engine: Engine | None = None,
+        cache_dir: Path | None = None,
+        chunk_size: int = 256,
+    ) -> None:
+        from hsr_curate.text import DEFAULT_MODEL_ALIAS, TextEmbedder
+
+        base = TextEmbedder(model, cache_dir=cache_dir)
+        self.name = model or DEFAULT_MODEL_ALIAS
+        self.model_ref = base.model_ref
+        self._identity = base._model_identity()
+        self.engine = engine or LocalEngine()
+        self.chunk_size = chunk_size
+        self.store = ShardStore(
+            Path(cache_dir) / "chunks"
+            if cache_dir
+            else cache_root() / "embedding-chunks" / stable_hash(self._identity)
+        )
+        self._dim: int | None = None
+        self.last_computed = 0
+
+    @property
+    def dim(self) -> int:
+        if self._dim is None:
+            from hsr_curate.text import _load
+
+            self._dim = int(_load(self.model_ref).get_sentence_embedding_dimension())
+        return self._dim
+
+    def _chunk_key(self, chunk: tuple[str, ...]) -> str:
+        return stable_hash("embed/v1", self._identity, list(chunk), length=24)
+
+    def embed(self, texts: Sequence[str], show_progress: bool = False) -> np.ndarray:
+        import pyarrow as pa
+
+        texts = [str(t) for t in texts]
+        if not texts:
+            return np.zeros((0, self.dim), np.float32)
+        uniq = sorted(set(texts))
+        chunks = [tuple(uniq[i : i + self.chunk_size]) for i in range(0, len(uniq), self.chunk_size)]
+        keys = [self._chunk_key(c) for c in chunks]
+        todo = [i for i, k in enumerate(keys) if not self.store.has(k)]
+        self.last_computed = sum(len(chunks[i]) for i in todo)
+        if todo:
+            vecs = self.engine.map(EmbedJob(self.model_ref), [chunks[i] for i in todo], desc="embed chunks")
+            for i, v in zip(todo, vecs, strict=True):
+                arr = pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1), pa.float32()), v.shape[1])
+                self.store.write(keys[i], pa.table({"text": list(chunks[i]), "vector": arr}))
+        table = {}
+        for c, k in zip(chunks, keys, strict=True):
+            t = self.store.read(k)
+            col = t.column("vector").combine_chunks()
+            v = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
+            if t.column("text").to_pylist() != list(c):
+                raise RuntimeError(f"{self.store.path(k)}: embedding chunk does not match its key")
+            table.update(zip(c, v, strict=True))
+        self._dim = next(iter(table.values())).shape[0]
+        return np.stack([table[t] for t in texts]).astype(np.float32)
