@@ -83,6 +83,7 @@ class ScoreConfig(StageConfig):
     # added by score (additive): the finetune's batch size and image use
     batch_size: int = 64
     use_images: bool = True
+    engine: EngineConfig = Field(default_factory=EngineConfig)  # instruction embeddings only
 
 
 class PlanConfig(StageConfig):

@@ -4,8 +4,7 @@ Instructions are embedded once per *distinct* string (a prior has far fewer task
 with the same embedder clustering uses, then every episode inherits its instruction's vector, and
 faiss over the normalised vectors (Flat, exact; IVF above a documented size) gives cosine top-M per
 query. The union over queries keeps, per episode, the best query as its attribution and every
-matching query in
-``subtasks``.
+matching query in ``subtasks``.
 """
 
 from __future__ import annotations

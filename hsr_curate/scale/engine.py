@@ -27,7 +27,21 @@ _FORWARD_ENV = ("OMP_WAIT_POLICY", "HF_HUB_OFFLINE", "HSR_CURATE_CACHE", "XDG_CA
 class Engine(Protocol):
     name: str
 
-    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]: ...
+    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
+        """``[job(item) for item in items]``, in item order."""
+        ...
+
+    def fold(
+        self,
+        job: Callable[[Any], Any],
+        items: Sequence[Any],
+        fold: Callable[[Any, Any], Any],
+        init: Any,
+        desc: str = "",
+    ) -> Any:
+        """Fold results into ``init`` as they finish (any order; ``fold`` must be order-free), so
+        memory holds the accumulator and one result instead of every shard's result."""
+        ...
 
 
 class LocalEngine:
@@ -39,13 +53,16 @@ class LocalEngine:
         self.max_retries = max_retries
 
     def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
-        out = []
+        return self.fold(job, items, lambda acc, r: [*acc, r], [], desc)
+
+    def fold(self, job, items, fold, init, desc: str = ""):
+        acc = init
         with progress() as bar:
             task = bar.add_task(desc or "shards", total=len(items), status="")
             for item in items:
-                out.append(_with_retries(job, item, self.max_retries))
+                acc = fold(acc, _with_retries(job, item, self.max_retries))
                 bar.update(task, advance=1)
-        return out
+        return acc
 
 
 def _with_retries(job, item, retries: int):
@@ -105,16 +122,14 @@ class RayEngine:
             ray.init(**kwargs)
         return ray
 
-    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
-        if not items:
-            return []
+    def _rows(self, job, items):
+        """Ray Data stream of ``{"i", "result"}`` rows, one task per item, retried on failure."""
         self._init()
         import ray.data
 
         ctx = ray.data.DataContext.get_current()
         ctx.enable_progress_bars = False
         ctx.print_on_execution_start = False
-        items = list(items)
         ds = ray.data.from_items([{"i": i} for i in range(len(items))], override_num_blocks=len(items))
         compute = ray.data.TaskPoolStrategy(size=self.workers) if self.workers else None
         with warnings.catch_warnings():  # task retry options have no named parameter in Ray Data yet
@@ -126,12 +141,29 @@ class RayEngine:
                 max_retries=self.max_retries,
                 retry_exceptions=True,
             )
-        rows = mapped.take_all()
-        info(f"ray: {len(items)} {desc or 'shards'} done")
-        by_i = {int(r["i"]): pickle.loads(r["result"]) for r in rows}
-        if len(by_i) != len(items):
-            raise HsrError(f"ray engine: {len(items) - len(by_i)} of {len(items)} shards returned nothing")
+        return mapped.iter_rows()
+
+    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
+        items = list(items)
+        by_i = self.fold(job, items, lambda acc, ir: {**acc, ir[0]: ir[1]}, {}, desc, _indexed=True)
         return [by_i[i] for i in range(len(items))]
+
+    def fold(self, job, items, fold, init, desc: str = "", _indexed: bool = False):
+        items = list(items)
+        if not items:
+            return init
+        acc, n = init, 0
+        with progress() as bar:
+            task = bar.add_task(f"{desc or 'shards'} (ray)", total=len(items), status="")
+            for row in self._rows(job, items):
+                r = pickle.loads(row["result"])
+                acc = fold(acc, (int(row["i"]), r) if _indexed else r)
+                n += 1
+                bar.update(task, advance=1)
+        if n != len(items):
+            raise HsrError(f"ray engine: {len(items) - n} of {len(items)} shards returned nothing")
+        info(f"ray: {n} {desc or 'shards'} done")
+        return acc
 
 
 def get_engine(name: str = "local", workers: int | None = None, address: str | None = None) -> Engine:

@@ -8,6 +8,7 @@ shard happened to share — which is what makes the ``ray`` engine's output equa
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -68,8 +69,10 @@ class LatentJob:
         k = self.key(shard)
         if self.has(shard):
             return {"shard": shard.shard_id, "key": k, "rows": shard.rows, "computed": False}
+        t0 = time.perf_counter()
         self.compute(shard)
-        return {"shard": shard.shard_id, "key": k, "rows": shard.rows, "computed": True}
+        dt = time.perf_counter() - t0  # in-worker seconds: what a cluster projection scales
+        return {"shard": shard.shard_id, "key": k, "rows": shard.rows, "computed": True, "seconds": dt}
 
 
 # ---- behaviour top-k ------------------------------------------------------------------------------
@@ -115,6 +118,10 @@ class TopKJob:
             "score": sc[top],
             "scored": len(idx),
         }
+
+
+_E = np.zeros(0, np.int64)
+_EMPTY_TOP = {"index": _E, "episode_index": _E, "frame_index": _E, "score": np.zeros(0), "scored": 0}
 
 
 def merge_top_k(parts: Sequence[dict], k: int) -> dict:
@@ -165,8 +172,10 @@ class PriorShards:
     def top_k(self, z_target: np.ndarray, k: int, episodes: Sequence[int] | None = None) -> dict:
         eps = None if episodes is None else np.unique(np.asarray(list(episodes), np.int64))
         job = TopKJob(self.latents, np.ascontiguousarray(z_target, np.float32), int(k), eps)
-        parts = self.engine.map(job, self.shards, desc="rerank shards")
-        return merge_top_k(parts, int(k))
+        # fold as shards finish: memory holds at most 2k candidates, never every shard's list
+        return self.engine.fold(
+            job, self.shards, lambda acc, r: merge_top_k([acc, r], int(k)), _EMPTY_TOP, "rerank shards"
+        )
 
 
 def default_store(src, encoder) -> Path:

@@ -86,12 +86,19 @@ def source_urls(src, remote_base: str | None = None) -> list[str]:
     """The data file URLs of a :class:`~hsr_curate.data.Source`, in the source's file order.
 
     ``remote_base`` (e.g. ``hf://datasets/org/name@rev`` or ``s3://bucket/prefix``) points workers
-    at the same relative paths in object storage instead of the local copy, so a cluster reads the
-    prior where it lives and the driver only needs ``meta/``.
+    at the same relative paths in object storage instead of a local copy, so a cluster reads the
+    prior where it lives and the driver only needs ``meta/``. A Hub dataset whose data files are
+    not local gets ``hf://datasets/<repo_id>@<revision>`` by default.
     """
-    files = src.data_files()
     if remote_base is None:
-        return [str(f) for f in files]
+        local = sorted((src.root / "data").rglob("*.parquet")) if (src.root / "data").is_dir() else []
+        if local:
+            return [str(f) for f in local]
+        if src.repo_id.startswith("local/"):
+            raise DataError(f"{src.root}/data: no parquet files (give --remote-base to read them remotely)")
+        remote_base = f"hf://datasets/{src.repo_id}@{src.revision or 'main'}"
+    # the file list from meta/episodes (data/chunk_index, data/file_index): no local data needed
+    files = src.data_files(src.episodes["episode_index"].tolist())
     base = remote_base.rstrip("/")
     return [f"{base}/{Path(f).relative_to(src.root).as_posix()}" for f in files]
 

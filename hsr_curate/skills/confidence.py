@@ -122,12 +122,14 @@ def aggregate(
 def _train_or_load(frames, train_eps: list[int], cfg: ScoreConfig, key: str, show_progress: bool):
     """The bundled policy trained on the train split: from the cache, or trained and cached."""
     from hsr_curate.console import progress
-    from hsr_curate.text import get_embedder
+    from hsr_curate.scale.jobs import ShardedEmbedder
+    from hsr_curate.scale.options import engine_from
     from hsr_curate.train.policy import BundledConfig, Normalizer, read_checkpoint, save_checkpoint
     from hsr_curate.train.trainer import FitOptions, Pool, Stage, fit
 
     done = cache_root() / "score" / key
-    text = get_embedder(None).embed(frames.tasks)
+    # the encoding part runs on --engine (identical vectors on every engine); the finetune is one job
+    text = ShardedEmbedder(None, engine=engine_from(cfg.engine)).embed(frames.tasks)
     if (done / "policy.json").is_file():
         model, bcfg, norm, _ = read_checkpoint(done)
         return model, Pool(frames, norm, text, bcfg.chunk), True
@@ -185,7 +187,7 @@ def run_score(
     if not split.val:
         raise DataError(f"{ep_file}: no skill has 2 or more episodes, so nothing can be validated")
     frames = load_frames(src, episodes=sorted(skill_of), use_images=cfg.use_images)
-    train_cfg = cfg.model_dump(mode="json", exclude={"alpha", "beta"})
+    train_cfg = cfg.model_dump(mode="json", exclude={"alpha", "beta", "engine"})  # engine: same result
     fp = stable_hash(file_fingerprint(src.root / "meta"), file_fingerprint(src.root / "data"))
     key = stable_hash("score-v1", fp, split.train, train_cfg)
     model, pool, cached = _train_or_load(frames, split.train, cfg, key, show_progress)

@@ -15,6 +15,7 @@ from typing import Annotated
 import typer
 
 from hsr_curate.console import out, print_json
+from hsr_curate.scale.options import EngineOpt, RayAddressOpt, WorkersOpt, engine_overrides
 
 
 def score(
@@ -29,6 +30,9 @@ def score(
     steps: Annotated[int | None, typer.Option(help="Training steps on the train split.")] = None,
     seed: Annotated[int | None, typer.Option(help="Seed (split, init, sampling).")] = None,
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'score' section.")] = None,
+    engine: EngineOpt = None,
+    workers: WorkersOpt = None,
+    ray_address: RayAddressOpt = None,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
 ) -> None:
     """Score every skill and write the confidences into skills.json."""
@@ -44,6 +48,7 @@ def score(
         policy=policy,
         steps=steps,
         seed=seed,
+        **engine_overrides(engine, workers, ray_address, None),
     )
     report = run_score(prior, skills, cfg, show_progress=not json_)
     if json_:

@@ -56,6 +56,9 @@ def test_shard_plan_covers_every_row_once(sim_prior):
     url = plan_shards([f"file://{source_urls(src)[0]}"], SHARD)[1]
     assert read_shard(url, ["index"]).equals(read_shard(shards[1], ["index"]))
     assert url.fingerprint == shards[1].fingerprint  # content, not location
+    remote = plan_shards(source_urls(src, remote_base=f"file://{sim_prior}"), SHARD)
+    assert [s.url.startswith("file://") for s in remote] == [True] * len(shards)
+    assert [s.key("j") for s in remote] == [s.key("j") for s in shards]  # same content keys
 
 
 def test_stable_top_merge_equals_global_top_k():
