@@ -113,7 +113,7 @@ def build_prior(root: Path, n_frames: int, seed: int = 0, file_frames: int = 1_0
         )
         path = root / f"data/chunk-000/file-{file_i:03d}.parquet"
         path.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(table, path)
+        pq.write_table(table, path, row_group_size=EP_LEN)  # one row group per episode, as lerobot writes
         starts = np.arange(0, n, EP_LEN)
         for name, col in (("observation.state", x[:, :8]), ("action", x[:, 8:])):
             stats = {

@@ -55,8 +55,8 @@ def _open(url: str):
     return fsspec.open(url, "rb").open()
 
 
-def file_fingerprint(url: str) -> tuple[str, int]:
-    """(content fingerprint, number of rows) of a parquet file, from its footer only."""
+def file_fingerprint(url: str) -> tuple[str, list[int]]:
+    """(content fingerprint, row-group sizes) of a parquet file, from its footer only."""
     try:
         with _open(url) as fh:
             pf = pq.ParquetFile(fh)
@@ -64,10 +64,30 @@ def file_fingerprint(url: str) -> tuple[str, int]:
             size = fh.seek(0, 2)
     except (OSError, pa.ArrowInvalid) as e:
         raise DataError(f"{url}: cannot read parquet footer ({e.__class__.__name__}: {e})") from e
+    groups = [int(rg["num_rows"]) for rg in md.get("row_groups", [])]
     for rg in md.get("row_groups", []):  # file paths inside the footer are not content
         for col in rg.get("columns", []):
             col.pop("file_path", None)
-    return stable_hash(size, json.dumps(md, sort_keys=True, default=str), length=24), int(md["num_rows"])
+    return stable_hash(size, json.dumps(md, sort_keys=True, default=str), length=24), groups
+
+
+def _ranges(groups: list[int], shard_frames: int) -> list[tuple[int, int]]:
+    """Row ranges of at most ``shard_frames`` rows that start and end on row-group boundaries
+    (LeRobot writes one row group per episode, so no group is read twice), splitting only a group
+    that is itself larger than a shard."""
+    out: list[tuple[int, int]] = []
+    start = offset = 0
+    for n in groups:
+        if offset > start and offset + n - start > shard_frames:  # close the shard before this group
+            out.append((start, offset))
+            start = offset
+        if n > shard_frames:  # an oversized group: its own shards, cut inside it
+            out.extend((a, min(offset + n, a + shard_frames)) for a in range(offset, offset + n, shard_frames))
+            start = offset + n
+        offset += n
+    if offset > start:
+        out.append((start, offset))
+    return out
 
 
 def plan_shards(urls: Sequence[str | Path], shard_frames: int = SHARD_FRAMES) -> list[FrameShard]:
@@ -76,9 +96,9 @@ def plan_shards(urls: Sequence[str | Path], shard_frames: int = SHARD_FRAMES) ->
         raise DataError(f"shard_frames: must be > 0 (got {shard_frames})")
     shards: list[FrameShard] = []
     for url in map(str, urls):
-        fp, n = file_fingerprint(url)
-        for a in range(0, n, shard_frames):
-            shards.append(FrameShard(len(shards), url, a, min(n, a + shard_frames), fp))
+        fp, groups = file_fingerprint(url)
+        for a, b in _ranges(groups, shard_frames):
+            shards.append(FrameShard(len(shards), url, a, b, fp))
     return shards
 
 

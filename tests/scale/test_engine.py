@@ -208,3 +208,19 @@ def test_encode_cli_writes_features_and_resumes(sim_prior, tmp_path):
     shutil.rmtree(feats)
     bad = invoke("encode", str(sim_prior), "--features", str(feats), "--engine", "spark")
     assert bad.exit_code == 2 and "engine" in bad.stderr and not feats.exists()
+
+
+def test_hub_prior_without_local_data_reads_from_hf_urls(sim_prior, tmp_path):
+    """A Hub prior whose data/ is not downloaded: workers get hf://datasets/<repo>@<rev>/... URLs."""
+    meta_only = tmp_path / "hub_copy"
+    shutil.copytree(sim_prior / "meta", meta_only / "meta")
+    src = open_dataset(meta_only, repo_id="org/prior")
+    src.revision = "v1.0"
+    urls = source_urls(src)
+    assert urls and all(u.startswith("hf://datasets/org/prior@v1.0/data/") for u in urls)
+    assert [u.split("@v1.0/")[1] for u in urls] == [
+        str(p.relative_to(sim_prior)) for p in sorted((sim_prior / "data").rglob("*.parquet"))
+    ]
+    local_only = open_dataset(meta_only)  # a local root with no data files and no remote base
+    with pytest.raises(DataError, match="remote-base"):
+        source_urls(local_only)
