@@ -142,6 +142,8 @@ class TrainConfig(StageConfig):
     save_every: int = Field(default=500, ge=1)
     augment: bool = True  # random-shift image augmentation
     image_size: int = 64
+    encoder: Literal["film", "spatial_softmax"] = "film"  # bundled image encoder (a new run only)
+    coord_conv: bool = False  # spatial_softmax: x/y coordinate input channels
     use_images: bool = True  # False: state + language only (fast, for smoke runs)
     n_action_steps: int | None = None  # open-loop steps per predicted chunk; None: chunk // 2
     temporal_ensemble: float | None = None  # ACT-style ensembling coefficient; None: open-loop
@@ -174,6 +176,7 @@ class BenchConfig(StageConfig):
     pretrain_steps: int = 1500
     finetune_steps: int = 1500
     batch_size: int = 64
+    encoder: Literal["film", "spatial_softmax"] = "film"  # the bundled policy's image encoder
     planner: Literal["openai", "local", "rules"] = "rules"
     ablations: bool = False
     max_targets: int | None = None  # keep only the first N targets of the suite

@@ -224,6 +224,7 @@ def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
                 tcfg = TrainConfig(
                     mode=v.train_mode, seed=seed, pretrain_steps=cfg.pretrain_steps,
                     finetune_steps=cfg.finetune_steps, batch_size=cfg.batch_size, image_size=cfg.image_size,
+                    encoder=cfg.encoder,
                 )  # fmt: skip
                 run_dir = out / "runs" / v.name / spec.name / f"seed{seed}"
                 st = _Stage(run_dir, stable_hash(rkey, tcfg.model_dump(mode="json"), spec.name))

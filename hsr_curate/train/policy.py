@@ -6,6 +6,15 @@ instruction changes *what it looks at*, not only the head). Camera features, the
 and the projected text feed an MLP that predicts a chunk of future normalised actions. At run
 time the chunk is executed open-loop for ``n_action_steps`` or, with ``temporal_ensemble`` set,
 blended ACT-style over overlapping predictions.
+
+Two image encoders (``BundledConfig.encoder``):
+
+* ``film``: strided convs down to a 4x4 map, flattened into a linear layer (the original one;
+  checkpoints without an ``encoder`` key are this);
+* ``spatial_softmax``: a 4x4 patchify stem then stride-1 convs that keep a 16x16 map, a 1x1 conv to
+  ``keypoints`` heatmaps and a spatial softmax with a learnable temperature giving each heatmap's
+  expected (x, y) plus its max activation (robomimic / diffusion-policy style keypoints). FiLM
+  modulates every trunk layer as in ``film``. ``coord_conv`` adds two coordinate input channels.
 """
 
 from __future__ import annotations
@@ -21,6 +30,9 @@ from hsr_curate.errors import DataError, HsrError
 
 POLICY_TYPE = "bundled"
 FORMAT_VERSION = 1
+ENCODERS = ("film", "spatial_softmax")
+# spatial_softmax keeps 16x16 maps, so its middle layer is narrower to stay ~1.4x the film cost
+DEFAULT_CHANNELS: dict[str, tuple[int, ...]] = {"film": (32, 64, 64), "spatial_softmax": (32, 32, 64)}
 
 
 @dataclass
@@ -36,17 +48,25 @@ class BundledConfig:
     chunk: int = 10
     text_model: str | None = None
     text_dim: int = 384
-    channels: tuple[int, ...] = (32, 64, 64)
+    channels: tuple[int, ...] | None = None  # None: DEFAULT_CHANNELS[encoder]
     feat_dim: int = 128
     hidden: int = 256
     n_action_steps: int | None = None  # None: chunk // 2
     temporal_ensemble: float | None = None  # ACT's m; None: open-loop chunks
+    encoder: str = "film"  # "film" | "spatial_softmax" (a checkpoint without the key is "film")
+    keypoints: int = 32  # spatial_softmax: heatmaps per camera
+    coord_conv: bool = False  # spatial_softmax: append x/y coordinate channels to the input image
+
+    def __post_init__(self) -> None:
+        if self.encoder not in ENCODERS:
+            raise HsrError(
+                f"policy config: unknown encoder '{self.encoder}' (expected one of {', '.join(ENCODERS)})"
+            )
+        self.channels = tuple(self.channels) if self.channels else DEFAULT_CHANNELS[self.encoder]
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> BundledConfig:
-        d = dict(d)
-        d["channels"] = tuple(d.get("channels", cls.channels))
-        return cls(**d)
+        return cls(**dict(d))
 
 
 @dataclass
@@ -84,38 +104,72 @@ def build_model(cfg: BundledConfig):
     import torch
     from torch import nn
 
-    stride = 4 * 2 ** (len(cfg.channels) - 1)
+    spatial = cfg.encoder == "spatial_softmax"
+    stride = 4 if spatial else 4 * 2 ** (len(cfg.channels) - 1)
     if cfg.cameras and cfg.image_size % stride:
         raise HsrError(f"policy config: image_size {cfg.image_size} must be a multiple of {stride}")
+
+    def film_layers(module: nn.Module, in_ch: int, strided: bool) -> None:
+        chans = (in_ch, *cfg.channels)
+        # a 4x4/stride-4 patchify stem, then 3x3 convs (stride 2 in film): 2-4x cheaper on a CPU
+        # than stride-2 convs all the way at the same accuracy on 64x64 tabletop images
+        module.convs = nn.ModuleList(
+            nn.Conv2d(chans[i], chans[i + 1], 4, stride=4)
+            if i == 0
+            else nn.Conv2d(chans[i], chans[i + 1], 3, stride=2 if strided else 1, padding=1)
+            for i in range(len(cfg.channels))
+        )
+        module.norms = nn.ModuleList(nn.GroupNorm(8, c) for c in cfg.channels)
+        module.films = nn.ModuleList(nn.Linear(cfg.feat_dim, 2 * c) for c in cfg.channels)
+
+    def run_film(module: nn.Module, x: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
+        for conv, norm, film in zip(module.convs, module.norms, module.films, strict=True):
+            gamma, beta = film(text).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)
+            x = torch.relu(norm(conv(x)) * (1 + gamma) + beta)
+        return x
 
     class FiLMEncoder(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            chans = (3, *cfg.channels)
-            # a 4x4/stride-4 patchify stem, then 3x3/stride-2 convs: 2-4x cheaper on a CPU than
-            # stride-2 convs all the way at the same accuracy on 64x64 tabletop images
-            self.convs = nn.ModuleList(
-                nn.Conv2d(chans[i], chans[i + 1], 4, stride=4)
-                if i == 0
-                else nn.Conv2d(chans[i], chans[i + 1], 3, stride=2, padding=1)
-                for i in range(len(cfg.channels))
-            )
-            self.norms = nn.ModuleList(nn.GroupNorm(8, c) for c in cfg.channels)
-            self.films = nn.ModuleList(nn.Linear(cfg.feat_dim, 2 * c) for c in cfg.channels)
-            side = cfg.image_size // (4 * 2 ** (len(cfg.channels) - 1))
+            film_layers(self, 3, strided=True)
+            side = cfg.image_size // stride
             self.out = nn.Linear(cfg.channels[-1] * side * side, cfg.feat_dim)
 
         def forward(self, x: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-            for conv, norm, film in zip(self.convs, self.norms, self.films, strict=True):
-                gamma, beta = film(text).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)
-                x = torch.relu(norm(conv(x)) * (1 + gamma) + beta)
-            return torch.relu(self.out(x.flatten(1)))
+            return torch.relu(self.out(run_film(self, x, text).flatten(1)))
+
+    class SpatialSoftmaxEncoder(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            film_layers(self, 3 + 2 * cfg.coord_conv, strided=False)
+            self.keypoint = nn.Conv2d(cfg.channels[-1], cfg.keypoints, 1)
+            self.log_temp = nn.Parameter(torch.zeros(()))  # softmax temperature = exp(log_temp)
+            side = cfg.image_size // stride
+            lin = torch.linspace(-1.0, 1.0, side)
+            self.register_buffer("pos_x", lin.repeat(side), persistent=False)  # [side*side], x fastest
+            self.register_buffer("pos_y", lin.repeat_interleave(side), persistent=False)
+            if cfg.coord_conv:
+                full = torch.linspace(-1.0, 1.0, cfg.image_size)
+                grid = torch.stack([full.view(1, -1).expand(cfg.image_size, -1),
+                                    full.view(-1, 1).expand(-1, cfg.image_size)])  # fmt: skip
+                self.register_buffer("coords", grid[None], persistent=False)
+            self.out = nn.Linear(3 * cfg.keypoints, cfg.feat_dim)
+
+        def forward(self, x: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
+            if cfg.coord_conv:
+                x = torch.cat([x, self.coords.expand(len(x), -1, -1, -1)], dim=1)
+            maps = self.keypoint(run_film(self, x, text)).flatten(2)  # [B, K, side*side]
+            attn = torch.softmax(maps / self.log_temp.exp(), dim=-1)
+            kx, ky = attn @ self.pos_x, attn @ self.pos_y  # expected coordinates [B, K]
+            return torch.relu(self.out(torch.cat([kx, ky, maps.amax(-1)], dim=-1)))
+
+    Encoder = SpatialSoftmaxEncoder if spatial else FiLMEncoder
 
     class BundledNet(nn.Module):
         def __init__(self) -> None:
             super().__init__()
             self.text = nn.Sequential(nn.Linear(cfg.text_dim, cfg.feat_dim), nn.ReLU())
-            self.encoders = nn.ModuleList(FiLMEncoder() for _ in cfg.cameras)
+            self.encoders = nn.ModuleList(Encoder() for _ in cfg.cameras)
             self.state = nn.Sequential(nn.Linear(cfg.state_dim, 64), nn.ReLU())
             width = cfg.feat_dim * (len(cfg.cameras) + 1) + 64
             self.head = nn.Sequential(

@@ -231,6 +231,8 @@ def _train_bundled(
             chunk=config.chunk,
             n_action_steps=config.n_action_steps,
             temporal_ensemble=config.temporal_ensemble,
+            encoder=config.encoder,
+            coord_conv=config.coord_conv,
         )
         norm = Normalizer.fit(pool_frames.state, pool_frames.action)
     text = get_embedder(cfg.text_model).embed(pool_frames.tasks)

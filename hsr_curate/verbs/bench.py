@@ -36,6 +36,9 @@ def bench(
     max_targets: Annotated[int | None, typer.Option(help="Keep only the first N targets.")] = None,
     workers: Annotated[int | None, typer.Option(help="Processes for data generation.")] = None,
     planner: Annotated[str | None, typer.Option(help="rules | openai | local")] = None,
+    encoder: Annotated[
+        str | None, typer.Option(help="Bundled policy image encoder: film | spatial_softmax.")
+    ] = None,
     ablations: Annotated[bool, typer.Option("--ablations", help="Also run the paper's ablations.")] = False,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (section 'bench').")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
@@ -62,6 +65,7 @@ def bench(
         "episodes": episodes, "prior": prior, "prior_episodes_per_task": prior_episodes,
         "pretrain_steps": pretrain_steps, "finetune_steps": finetune_steps, "score_steps": score_steps,
         "max_targets": max_targets, "workers": workers, "planner": planner, "ablations": ablations or None,
+        "encoder": encoder,
     }  # fmt: skip
     cfg = resolve(BenchConfig, config, **{**base, **{k: v for k, v in flags.items() if v is not None}})
     df = run_bench(cfg, out)

@@ -42,6 +42,9 @@ def train(
         str | None, typer.Option(help="bundled (default), lerobot:act, lerobot:diffusion, lerobot:smolvla.")
     ] = None,
     pretrained: Annotated[str | None, typer.Option(help="Checkpoint dir to start from.")] = None,
+    encoder: Annotated[
+        str | None, typer.Option(help="Bundled image encoder: film or spatial_softmax (new runs only).")
+    ] = None,
     save_every: Annotated[int | None, typer.Option(help="Checkpoint every N steps.")] = None,
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'train' section.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing run dir / unfinished run.")] = False,
@@ -54,7 +57,7 @@ def train(
     cfg = resolve(
         TrainConfig, config, mode=mode, pretrain_steps=pretrain_steps, finetune_steps=finetune_steps,
         finetune_on=finetune_on, target_ratio=target_ratio, batch_size=batch_size, seed=seed, policy=policy,
-        pretrained=pretrained, save_every=save_every,
+        pretrained=pretrained, save_every=save_every, encoder=encoder,
     )  # fmt: skip
     result = run_train(target, retrieved, cfg, out_dir, overwrite=overwrite, show_progress=not json_)
     if json_:

@@ -126,3 +126,20 @@ def test_train_verb_json(tiny_config, target_root, retrieved_dir, tmp_path):
     assert doc["mode"] == "cotrain" and doc["total_steps"] == 4 and doc["config"]["target_ratio"] == 0.75
     assert doc["stages"][0]["datasets"]["d_rerank"]["weight"] == 0.25
     assert (tmp_path / "run" / "policy.json").is_file()
+
+
+def test_spatial_softmax_run_is_deterministic_and_finetunes_with_its_encoder(
+    tiny_config, target_root, retrieved_dir, tmp_path
+):
+    """``encoder`` reaches the checkpoint; a run is bit-identical per seed; ``--pretrained`` keeps it."""
+    cfg = tiny_config(mode="bc", encoder="spatial_softmax", coord_conv=True)
+    train(target_root, None, cfg, tmp_path / "a", show_progress=False)
+    train(target_root, None, cfg, tmp_path / "b", show_progress=False)
+    wa, wb = _weights(tmp_path / "a"), _weights(tmp_path / "b")
+    assert any(k.endswith("log_temp") for k in wa) and all(np.array_equal(wa[k], wb[k]) for k in wa)
+    saved = json.loads((tmp_path / "a" / "policy.json").read_text())["config"]
+    assert saved["encoder"] == "spatial_softmax" and saved["coord_conv"] is True
+    # finetuning from it (the encoder flag of the new config is ignored: the checkpoint decides)
+    fine = tiny_config(mode="bc", pretrained=str(tmp_path / "a"), pretrain_steps=0, finetune_steps=2)
+    train(target_root, None, fine, tmp_path / "c", show_progress=False)
+    assert json.loads((tmp_path / "c" / "policy.json").read_text())["config"]["encoder"] == "spatial_softmax"
