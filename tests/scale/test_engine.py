@@ -224,3 +224,15 @@ def test_hub_prior_without_local_data_reads_from_hf_urls(sim_prior, tmp_path):
     local_only = open_dataset(meta_only)  # a local root with no data files and no remote base
     with pytest.raises(DataError, match="remote-base"):
         source_urls(local_only)
+
+
+def test_shards_align_to_row_groups_and_split_only_oversized_ones():
+    from hsr_curate.scale.shards import _ranges
+
+    assert _ranges([34, 45, 47, 42, 44], 100) == [(0, 79), (79, 168), (168, 212)]
+    assert _ranges([250, 10, 300], 100) == [(0, 100), (100, 200), (200, 250), (250, 260), (260, 360),
+                                            (360, 460), (460, 560)]  # fmt: skip
+    for groups in ([1], [5] * 40, [7, 300, 2, 2, 99, 100, 101]):
+        r = _ranges(groups, 100)
+        assert r[0][0] == 0 and r[-1][1] == sum(groups)
+        assert all(a < b <= a + 100 for a, b in r) and all(r[i][1] == r[i + 1][0] for i in range(len(r) - 1))
