@@ -145,10 +145,9 @@ class RetrievalContext:
 
     @cached_property
     def prior_latents(self):
-        """Latents of every prior frame, streamed in batches (bounded memory at 10M frames)."""
-        from hsr_curate.retrieve.behavior import encode_source
-
-        return encode_source(self.prior, self.encoder)
+        """Latents of every prior frame (IWR / STRAP need them all), from the engine's shard jobs
+        (so they come from, and fill, the same feature store as rerank / BR)."""
+        return self.prior_shards.latents()
 
     @property
     def prior_episodes(self) -> pd.DataFrame:

@@ -26,7 +26,7 @@ def encode_prior(src, encoder, cfg: EngineConfig) -> dict:
         {
             "kind": "behavior_latents",
             "source": {"root": str(src.root), "repo_id": src.repo_id, "revision": src.revision},
-            "job": plan.latents.job_key,
+            "job": plan.latent_job.job_key,
             "latent_dim": encoder.params.latent,
             "shard_frames": cfg.shard_frames,
             "frames": int(sum(r["rows"] for r in results)),

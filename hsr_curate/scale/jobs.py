@@ -136,12 +136,22 @@ def merge_top_k(parts: Sequence[dict], k: int) -> dict:
 
 
 # ---- prior-level entry points --------------------------------------------------------------------
+@dataclass(frozen=True)
+class _LatentArrays:
+    """A shard's (index, episode, frame, z), computed or read from the store."""
+
+    job: LatentJob
+
+    def __call__(self, shard: FrameShard):
+        return self.job.compute(shard)
+
+
 @dataclass
 class PriorShards:
     """A prior's shard plan and the latent job over it (what encode / rerank / BR share)."""
 
     shards: list[FrameShard]
-    latents: LatentJob
+    latent_job: LatentJob
     engine: Engine = field(default_factory=LocalEngine)
 
     @classmethod
@@ -165,13 +175,23 @@ class PriorShards:
         )
         return cls(shards, job, engine or LocalEngine())
 
+    def latents(self):
+        """Every frame's latent as one :class:`~hsr_curate.retrieve.behavior.Latents` (global order)."""
+        from hsr_curate.retrieve.behavior import Latents
+
+        parts = self.engine.map(_LatentArrays(self.latent_job), self.shards, desc="latent shards")
+        if not parts:
+            d = _encoder(self.latent_job.encoder).params.latent
+            return Latents(np.zeros((0, d), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64))
+        return Latents(*(np.concatenate([p[i] for p in parts]) for i in (3, 1, 2)))
+
     def encode(self) -> list[dict]:
         """Latents of every shard into the store (finished shards are skipped)."""
-        return self.engine.map(self.latents, self.shards, desc="encode shards")
+        return self.engine.map(self.latent_job, self.shards, desc="encode shards")
 
     def top_k(self, z_target: np.ndarray, k: int, episodes: Sequence[int] | None = None) -> dict:
         eps = None if episodes is None else np.unique(np.asarray(list(episodes), np.int64))
-        job = TopKJob(self.latents, np.ascontiguousarray(z_target, np.float32), int(k), eps)
+        job = TopKJob(self.latent_job, np.ascontiguousarray(z_target, np.float32), int(k), eps)
         # fold as shards finish: memory holds at most 2k candidates, never every shard's list
         return self.engine.fold(
             job, self.shards, lambda acc, r: merge_top_k([acc, r], int(k)), _EMPTY_TOP, "rerank shards"

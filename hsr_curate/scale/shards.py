@@ -82,7 +82,8 @@ def _ranges(groups: list[int], shard_frames: int) -> list[tuple[int, int]]:
             out.append((start, offset))
             start = offset
         if n > shard_frames:  # an oversized group: its own shards, cut inside it
-            out.extend((a, min(offset + n, a + shard_frames)) for a in range(offset, offset + n, shard_frames))
+            end = offset + n
+            out.extend((a, min(end, a + shard_frames)) for a in range(offset, end, shard_frames))
             start = offset + n
         offset += n
     if offset > start:

@@ -191,7 +191,7 @@ def test_sharded_embedder_equals_across_engines_and_caches(tmp_path, ray_cluster
     assert np.array_equal(a.embed(texts[::-1]), va[::-1]) and a.last_computed == 0  # cached, order-free
 
 
-def test_encode_cli_writes_features_and_resumes(sim_prior, tmp_path):
+def test_encode_cli_writes_features_and_resumes(sim_prior, sim_targets, tmp_path):
     from hsr_curate.testing import invoke
 
     feats = tmp_path / "feats"
@@ -205,6 +205,18 @@ def test_encode_cli_writes_features_and_resumes(sim_prior, tmp_path):
     assert sum(s["rows"] for s in man["shards"]) == src.num_frames
     f2 = json.loads(invoke(*args, "--json").stdout)["features"]
     assert f2["computed"] == 0 and f2["reused"] == f["shards"]
+    # retrieve with the same store reuses every latent: BR scores the whole prior, writes no shard
+    before = sorted(p.name for p in feats.glob("shard-*.parquet"))
+    (tmp_path / "run.yaml").write_text("retrieve:\n  vae_epochs: 2\n")
+    task = json.loads((sim_targets / "meta" / "hsr_sim.json").read_text())["tasks"][0]["instruction"]
+    r = invoke(
+        "retrieve", "--prior", str(sim_prior), "--target", str(sim_targets), "--target-task", task,
+        "--method", "br", "--no-copy", "--features", str(feats), "--shard-frames", "1500",
+        "--config", str(tmp_path / "run.yaml"), "--out", str(tmp_path / "br"), "--json",
+    )  # fmt: skip
+    assert r.exit_code == 0, r.stderr
+    assert sorted(p.name for p in feats.glob("shard-*.parquet")) == before
+    assert json.loads(r.stdout)["tasks"][0]["stages"]["lang"]["frames"] > 0
     shutil.rmtree(feats)
     bad = invoke("encode", str(sim_prior), "--features", str(feats), "--engine", "spark")
     assert bad.exit_code == 2 and "engine" in bad.stderr and not feats.exists()
