@@ -141,6 +141,7 @@ class TrainConfig(StageConfig):
     # added by the trainer (additive): checkpointing, the bundled model's inputs, execution, init
     save_every: int = Field(default=500, ge=1)
     augment: bool = True  # random-shift image augmentation
+    shift_pad: int = Field(default=4, ge=1)  # its range: pixels each side (at image_size)
     image_size: int = 64
     encoder: Literal["film", "spatial_softmax"] = "film"  # bundled image encoder (a new run only)
     coord_conv: bool = False  # spatial_softmax: x/y coordinate input channels

@@ -40,6 +40,7 @@ class FitOptions:
     weight_decay: float = 1e-4
     seed: int = 0
     augment: bool = True
+    shift_pad: int = 4  # random-shift range in pixels (each side)
     save_every: int = 500
     loss: str = "l1"
     log_every: int = 50
@@ -63,13 +64,13 @@ class Pool:
     def __len__(self) -> int:
         return len(self.state)
 
-    def batch(self, idx, gen=None, augment: bool = False):
+    def batch(self, idx, gen=None, augment: bool = False, pad: int = 4):
         """(images, state, text, target chunk, valid mask) for frame indices ``idx`` (a LongTensor)."""
         import torch
 
         images = self.images[idx].float().div_(255.0).sub_(0.5)
         if augment and images.shape[1]:
-            images = random_shift(images, gen)
+            images = random_shift(images, gen, pad)
         steps = idx[:, None] + torch.arange(self.chunk)[None, :]
         end = self.ep_end[idx][:, None]
         valid = (steps < end).float()
@@ -211,7 +212,9 @@ def fit(
         opt_state = None
         while step < hi:
             idx = _sample(parts[si], opts.batch_size, gen)
-            images, state, text, target, valid = pool.batch(idx, gen, augment=opts.augment)
+            images, state, text, target, valid = pool.batch(
+                idx, gen, augment=opts.augment, pad=opts.shift_pad
+            )
             loss = chunk_loss(model(images, state, text), target, valid, opts.loss).mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -245,6 +245,7 @@ def _train_bundled(
         lr=config.lr,
         seed=config.seed,
         augment=config.augment,
+        shift_pad=config.shift_pad,
         save_every=config.save_every,
     )
     total = sum(p.steps for p in plans)
