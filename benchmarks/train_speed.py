@@ -1,4 +1,4 @@
-"""Training throughput of the bundled policy (samples/s), with cameras and state-only.
+"""Training throughput of the bundled policy (samples/s): each image encoder, and state-only.
 
 Runs the real training step (sampling, augmentation, forward, backward, AdamW) on an in-memory
 pool of random frames shaped like the embedded benchmark's (two 64x64 cameras, state 8, action 7),
@@ -39,14 +39,15 @@ def _pool(n: int, cams: int, chunk: int):
     return Pool(fd, norm, rng.normal(size=(10, 384)).astype(np.float32), chunk), norm
 
 
-def measure(cams: int, steps: int, batch: int, chunk: int = 10) -> tuple[float, int]:
+def measure(cams: int, steps: int, batch: int, chunk: int = 10, encoder: str = "film") -> tuple[float, int]:
     import torch
 
     from hsr_curate.train.policy import BundledConfig, build_model, chunk_loss
     from hsr_curate.train.trainer import random_shift
 
     pool, _ = _pool(4000, cams, chunk)
-    cfg = BundledConfig(state_dim=8, action_dim=7, cameras=[f"images.c{i}" for i in range(cams)], chunk=chunk)
+    cams_ = [f"images.c{i}" for i in range(cams)]
+    cfg = BundledConfig(state_dim=8, action_dim=7, cameras=cams_, chunk=chunk, encoder=encoder)
     model = build_model(cfg)
     n_params = sum(p.numel() for p in model.parameters())
     opt = torch.optim.AdamW(model.parameters(), lr=3e-4)
@@ -79,8 +80,13 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(a.threads)
-    for cams, label in ((2, "bundled (2 cameras 64x64 + state + FiLM text)"), (0, "state-only (+ text)")):
-        sps, n = measure(cams, a.steps if cams else a.steps * 5, a.batch)
+    runs = (
+        (2, "film", "bundled, film encoder (2 cameras 64x64 + state + FiLM text)"),
+        (2, "spatial_softmax", "bundled, spatial_softmax encoder (2 cameras 64x64 + state + FiLM text)"),
+        (0, "film", "state-only (+ text)"),
+    )
+    for cams, encoder, label in runs:
+        sps, n = measure(cams, a.steps if cams else a.steps * 5, a.batch, encoder=encoder)
         print(f"{label}: {sps:,.0f} samples/s  ({n / 1e6:.2f}M params, batch {a.batch}, {a.threads} threads)")
 
 
