@@ -38,6 +38,15 @@ def resolve_model(model: str | None) -> str:
     return model
 
 
+def model_identity(model_ref: str) -> str:
+    """What a model *is* for cache keys: a path by name + config content, not where it is installed."""
+    p = Path(model_ref)
+    if p.exists():
+        cfg = p / "config.json"
+        return f"{p.name}:{cfg.read_text() if cfg.exists() else ''}"
+    return model_ref
+
+
 @lru_cache(maxsize=4)
 def _load(model_ref: str):
     from sentence_transformers import SentenceTransformer
@@ -59,18 +68,11 @@ class TextEmbedder:
         self.model_ref = resolve_model(model)
         self.name = model or DEFAULT_MODEL_ALIAS
         self.batch_size = batch_size
-        key = hashlib.sha256(self._model_identity().encode()).hexdigest()[:16]
+        key = hashlib.sha256(model_identity(self.model_ref).encode()).hexdigest()[:16]
         self.cache_dir = Path(cache_dir) if cache_dir else cache_root() / "embeddings" / key
         self._lock = threading.Lock()
         self._mem: dict[str, np.ndarray] | None = None
         self._model = None
-
-    def _model_identity(self) -> str:
-        p = Path(self.model_ref)
-        if p.exists():  # a path: identify by name + config content, not by where it is installed
-            cfg = p / "config.json"
-            return f"{p.name}:{cfg.read_text() if cfg.exists() else ''}"
-        return self.model_ref
 
     @property
     def model(self):

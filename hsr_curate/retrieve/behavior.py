@@ -171,34 +171,26 @@ class BehaviorEncoder:
 
         directory = Path(directory)
         save_file(self.model_.state_dict(), str(directory / "model.safetensors"))
-        meta = {
-            "params": asdict(self.params),
-            "mean": self.mean_.tolist(),
-            "std": self.std_.tolist(),
-            "d_in": len(self.mean_),
-            "history": self.history_,
-        }
+        meta = {**self._meta(), "history": self.history_}
         (directory / "encoder.json").write_text(json.dumps(meta, indent=1))
 
     def to_bytes(self) -> bytes:
-        """The fitted encoder as one self-contained blob (how it travels to remote workers)."""
+        """The fitted encoder as one self-contained blob (how it travels to remote workers).
+
+        Weights and stats only (no loss history), so the blob — and every shard key derived from
+        it — is the same whether the encoder was just trained or loaded from the cache.
+        """
         from safetensors.torch import save
 
-        meta = {"params": asdict(self.params), "mean": self.mean_.tolist(), "std": self.std_.tolist()}
         weights = save({k: v.contiguous() for k, v in self.model_.state_dict().items()})
-        return json.dumps(meta).encode() + b"\n" + weights
+        return json.dumps(self._meta()).encode() + b"\n" + weights
 
     @classmethod
     def from_bytes(cls, blob: bytes) -> BehaviorEncoder:
         from safetensors.torch import load
 
         head, weights = blob.split(b"\n", 1)
-        meta = json.loads(head)
-        enc = cls(VAEParams(**meta["params"])).set_stats(np.array(meta["mean"]), np.array(meta["std"]))
-        model = _build(len(meta["mean"]), enc.params)
-        model.load_state_dict(load(weights))
-        enc.model_ = model.eval()
-        return enc
+        return cls._from_parts(json.loads(head), load(weights))
 
     @classmethod
     def load(cls, directory: Path) -> BehaviorEncoder:
@@ -206,11 +198,24 @@ class BehaviorEncoder:
 
         directory = Path(directory)
         meta = json.loads((directory / "encoder.json").read_text())
+        enc = cls._from_parts(meta, load_file(str(directory / "model.safetensors")))
+        enc.history_ = list(meta.get("history", []))
+        return enc
+
+    def _meta(self) -> dict:
+        return {
+            "params": asdict(self.params),
+            "mean": self.mean_.tolist(),
+            "std": self.std_.tolist(),
+            "d_in": len(self.mean_),
+        }
+
+    @classmethod
+    def _from_parts(cls, meta: dict, state_dict: dict) -> BehaviorEncoder:
         enc = cls(VAEParams(**meta["params"])).set_stats(np.array(meta["mean"]), np.array(meta["std"]))
         model = _build(int(meta["d_in"]), enc.params)
-        model.load_state_dict(load_file(str(directory / "model.safetensors")))
+        model.load_state_dict(state_dict)
         enc.model_ = model.eval()
-        enc.history_ = list(meta.get("history", []))
         return enc
 
 

@@ -31,13 +31,21 @@ def keep_count(fraction: float, n: int, what: str = "--keep-frames") -> int:
     return min(k, n)
 
 
+def stable_top(score: np.ndarray, index: np.ndarray, k: int) -> np.ndarray:
+    """Positions of the ``k`` best rows: highest score first, ties by lowest ``index``.
+
+    A total order, so per-shard top-k followed by this merge equals one global top-k exactly
+    (what the sharded engines rely on).
+    """
+    return np.lexsort((index, -np.asarray(score)))[:k]
+
+
 def top_k(scores: np.ndarray, k: int) -> np.ndarray:
-    """Indices of the ``k`` highest scores (ties broken by position, deterministic)."""
+    """Indices of the ``k`` highest scores (ties broken by position, deterministic), sorted."""
     n = len(scores)
     if k >= n:
         return np.arange(n)
-    idx = np.argpartition(-scores, k - 1)[:k]
-    return np.sort(idx)
+    return np.sort(stable_top(scores, np.arange(n), k))
 
 
 def segments_from_frames(episode_index: np.ndarray, frame_index: np.ndarray):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import pickle
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol
 
 from hsr_curate.console import info, progress
@@ -52,17 +52,25 @@ class LocalEngine:
     def __init__(self, max_retries: int = 2) -> None:
         self.max_retries = max_retries
 
-    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
-        return self.fold(job, items, lambda acc, r: [*acc, r], [], desc)
-
-    def fold(self, job, items, fold, init, desc: str = ""):
-        acc = init
+    def _results(self, job, items, desc: str) -> Iterator[tuple[int, Any]]:
         with progress() as bar:
             task = bar.add_task(desc or "shards", total=len(items), status="")
-            for item in items:
-                acc = fold(acc, _with_retries(job, item, self.max_retries))
+            for i, item in enumerate(items):
+                yield i, _with_retries(job, item, self.max_retries)
                 bar.update(task, advance=1)
-        return acc
+
+    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
+        return [r for _, r in self._results(job, items, desc)]
+
+    def fold(self, job, items, fold, init, desc: str = ""):
+        return _fold(self._results(job, items, desc), fold, init)
+
+
+def _fold(results: Iterator[tuple[int, Any]], fold, init):
+    acc = init
+    for _, r in results:
+        acc = fold(acc, r)
+    return acc
 
 
 def _with_retries(job, item, retries: int):
@@ -143,27 +151,30 @@ class RayEngine:
             )
         return mapped.iter_rows()
 
-    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
-        items = list(items)
-        by_i = self.fold(job, items, lambda acc, ir: {**acc, ir[0]: ir[1]}, {}, desc, _indexed=True)
-        return [by_i[i] for i in range(len(items))]
-
-    def fold(self, job, items, fold, init, desc: str = "", _indexed: bool = False):
+    def _results(self, job, items, desc: str) -> Iterator[tuple[int, Any]]:
+        """``(item index, result)`` as tasks finish; every item must come back."""
         items = list(items)
         if not items:
-            return init
-        acc, n = init, 0
+            return
+        n = 0
         with progress() as bar:
             task = bar.add_task(f"{desc or 'shards'} (ray)", total=len(items), status="")
             for row in self._rows(job, items):
-                r = pickle.loads(row["result"])
-                acc = fold(acc, (int(row["i"]), r) if _indexed else r)
+                yield int(row["i"]), pickle.loads(row["result"])
                 n += 1
                 bar.update(task, advance=1)
         if n != len(items):
             raise HsrError(f"ray engine: {len(items) - n} of {len(items)} shards returned nothing")
         info(f"ray: {n} {desc or 'shards'} done")
-        return acc
+
+    def map(self, job: Callable[[Any], Any], items: Sequence[Any], desc: str = "") -> list[Any]:
+        out: list[Any] = [None] * len(items)
+        for i, r in self._results(job, items, desc):
+            out[i] = r
+        return out
+
+    def fold(self, job, items, fold, init, desc: str = ""):
+        return _fold(self._results(job, items, desc), fold, init)
 
 
 def get_engine(name: str = "local", workers: int | None = None, address: str | None = None) -> Engine:

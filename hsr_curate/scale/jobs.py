@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from hsr_curate.cache import cache_root, stable_hash
+from hsr_curate.retrieve.frames import stable_top
 from hsr_curate.scale.engine import Engine, LocalEngine
 from hsr_curate.scale.shards import FrameShard, column_numpy, plan_shards, read_shard, source_urls
 from hsr_curate.scale.store import ShardStore, latents_table, read_latents
@@ -58,7 +59,9 @@ class LatentJob:
         if st is not None and st.has(k):
             return read_latents(st.read(k))
         t = read_shard(shard, [*INDEX_COLS, *dict.fromkeys((*self.state_cols, *self.action_cols))])
-        x = np.concatenate([column_numpy(t, self.state_cols), column_numpy(t, self.action_cols)], axis=1)
+        from hsr_curate.retrieve.behavior import behavior_features
+
+        x = behavior_features(column_numpy(t, self.state_cols), column_numpy(t, self.action_cols))
         z = _encoder(self.encoder).transform(x)
         ids = tuple(t.column(c).to_numpy().astype(np.int64) for c in INDEX_COLS)
         if st is not None:
@@ -76,13 +79,8 @@ class LatentJob:
 
 
 # ---- behaviour top-k ------------------------------------------------------------------------------
-def stable_top(score: np.ndarray, index: np.ndarray, k: int) -> np.ndarray:
-    """Positions of the ``k`` best rows: highest score first, ties by lowest global frame index.
-
-    A total order, so per-shard top-k followed by this merge equals one global top-k exactly.
-    """
-    order = np.lexsort((index, -score))
-    return order[:k]
+_E = np.zeros(0, np.int64)
+_EMPTY_TOP = {"index": _E, "episode_index": _E, "frame_index": _E, "score": np.zeros(0), "scored": 0}
 
 
 @dataclass(frozen=True)
@@ -97,18 +95,16 @@ class TopKJob:
     def __call__(self, shard: FrameShard) -> dict:
         from hsr_curate.retrieve.behavior import nearest_target_score
 
-        e = np.zeros(0, np.int64)
-        empty = {"index": e, "episode_index": e, "frame_index": e, "score": np.zeros(0), "scored": 0}
         if self.episodes is not None and not self.latents.has(shard):
             ep_only = read_shard(shard, ["episode_index"]).column("episode_index").to_numpy()
             if not np.isin(ep_only, self.episodes).any():
-                return empty  # nothing of D_lang here: skip reading and encoding the shard
+                return _EMPTY_TOP  # nothing of D_lang here: skip reading and encoding the shard
         idx, ep, fr, z = self.latents.compute(shard)
         if self.episodes is not None:
             m = np.isin(ep, self.episodes)
             idx, ep, fr, z = idx[m], ep[m], fr[m], z[m]
         if len(idx) == 0:
-            return empty
+            return _EMPTY_TOP
         sc = nearest_target_score(z, self.z_target)
         top = stable_top(sc, idx, self.k)
         return {
@@ -118,10 +114,6 @@ class TopKJob:
             "score": sc[top],
             "scored": len(idx),
         }
-
-
-_E = np.zeros(0, np.int64)
-_EMPTY_TOP = {"index": _E, "episode_index": _E, "frame_index": _E, "score": np.zeros(0), "scored": 0}
 
 
 def merge_top_k(parts: Sequence[dict], k: int) -> dict:
@@ -243,12 +235,11 @@ class ShardedEmbedder:
         cache_dir: Path | None = None,
         chunk_size: int = 256,
     ) -> None:
-        from hsr_curate.text import DEFAULT_MODEL_ALIAS, TextEmbedder
+        from hsr_curate.text import DEFAULT_MODEL_ALIAS, model_identity, resolve_model
 
-        base = TextEmbedder(model, cache_dir=cache_dir)
         self.name = model or DEFAULT_MODEL_ALIAS
-        self.model_ref = base.model_ref
-        self._identity = base._model_identity()
+        self.model_ref = resolve_model(model)
+        self._identity = model_identity(self.model_ref)
         self.engine = engine or LocalEngine()
         self.chunk_size = chunk_size
         self.store = ShardStore(
@@ -270,6 +261,13 @@ class ShardedEmbedder:
     def _chunk_key(self, chunk: tuple[str, ...]) -> str:
         return stable_hash("embed/v1", self._identity, list(chunk), length=24)
 
+    def _read_chunk(self, key: str, chunk: tuple[str, ...]) -> np.ndarray:
+        t = self.store.read(key)
+        if t.column("text").to_pylist() != list(chunk):
+            raise RuntimeError(f"{self.store.path(key)}: embedding chunk does not match its key")
+        col = t.column("vector").combine_chunks()
+        return col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
+
     def embed(self, texts: Sequence[str], show_progress: bool = False) -> np.ndarray:
         import pyarrow as pa
 
@@ -281,18 +279,16 @@ class ShardedEmbedder:
         keys = [self._chunk_key(c) for c in chunks]
         todo = [i for i, k in enumerate(keys) if not self.store.has(k)]
         self.last_computed = sum(len(chunks[i]) for i in todo)
+        fresh: dict[int, np.ndarray] = {}
         if todo:
             vecs = self.engine.map(EmbedJob(self.model_ref), [chunks[i] for i in todo], desc="embed chunks")
             for i, v in zip(todo, vecs, strict=True):
                 arr = pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1), pa.float32()), v.shape[1])
                 self.store.write(keys[i], pa.table({"text": list(chunks[i]), "vector": arr}))
+                fresh[i] = v
         table = {}
-        for c, k in zip(chunks, keys, strict=True):
-            t = self.store.read(k)
-            col = t.column("vector").combine_chunks()
-            v = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
-            if t.column("text").to_pylist() != list(c):
-                raise RuntimeError(f"{self.store.path(k)}: embedding chunk does not match its key")
+        for i, (c, k) in enumerate(zip(chunks, keys, strict=True)):
+            v = fresh[i] if i in fresh else self._read_chunk(k, c)  # just computed: no re-read
             table.update(zip(c, v, strict=True))
         self._dim = next(iter(table.values())).shape[0]
         return np.stack([table[t] for t in texts]).astype(np.float32)
