@@ -14,10 +14,12 @@ from hsr_curate.data.source import Source
 from hsr_curate.errors import DataError
 
 
-def check_compatible(
+def check_comparable(
     other: Source, target: Source, mapping_given: bool, what: str = "the prior"
 ) -> list[str]:
-    """Same state/action dims (always) and fps (unless ``mapping_given``: then a warning note)."""
+    """``other``'s frames can be compared with / mixed into ``target``'s: same state/action dims
+    (always) and fps (unless ``mapping_given``: then a warning note). Not the merge check
+    (:func:`hsr_curate.data.writer.check_mergeable`), which wants identical features."""
     notes = []
     for canonical in ("state", "action"):
         dp, dt = other.dim(canonical), target.dim(canonical)
@@ -57,5 +59,5 @@ def check_retrieved(srcs: dict[str, Source], retrieved_dir: Path | None) -> list
     notes = []
     for name, src in srcs.items():
         if name != "target":
-            notes += check_compatible(src, srcs["target"], mapping is not None, what=f"the retrieved {name}")
+            notes += check_comparable(src, srcs["target"], mapping is not None, what=f"the retrieved {name}")
     return notes

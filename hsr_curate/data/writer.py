@@ -68,8 +68,9 @@ def _check_pieces(src: Source, rows: pd.DataFrame, segments: Sequence[Segment]) 
         )
 
 
-def check_compatible(sources: Sequence[Source]) -> None:
-    """Datasets can share one output only with the same fps and features (names, dtypes, shapes)."""
+def check_mergeable(sources: Sequence[Source]) -> None:
+    """Datasets can be merged into one output only with the same fps and features (names, dtypes,
+    shapes); stricter than :func:`hsr_curate.data.compat.check_comparable` (dims and fps only)."""
     a = sources[0]
     for b in sources[1:]:
         where = f"cannot merge {a.root} and {b.root}"
@@ -245,7 +246,7 @@ def _write(
         raise DataError(f"{out}: empty selection (no episodes or segments to write)")
     check_writable(out, overwrite)
     extra = _check_extra_meta(extra_meta)
-    check_compatible(sources)
+    check_mergeable(sources)
     rows = [_episode_rows(s) for s in sources]
     for (src, segs), r in zip(items, rows, strict=True):
         _check_pieces(src, r, segs)

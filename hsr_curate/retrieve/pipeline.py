@@ -8,7 +8,7 @@ from pathlib import Path
 from hsr_curate.config import RetrieveConfig
 from hsr_curate.console import info
 from hsr_curate.data import open_dataset
-from hsr_curate.data.compat import check_compatible
+from hsr_curate.data.compat import check_comparable
 from hsr_curate.fsutil import atomic_dir
 from hsr_curate.retrieve.base import RetrievalContext, finish_rows
 from hsr_curate.retrieve.inputs import (
@@ -96,7 +96,7 @@ def retrieve(
         success_key=success_key,
     )  # fmt: skip
     src_target = open_dataset(target, mapping=mapping)
-    notes = check_compatible(src_prior, src_target, mapping_given=mapping is not None)
+    notes = check_comparable(src_prior, src_target, mapping_given=mapping is not None)
     tasks = choose_tasks(src_target, target_task, all_tasks)
     parameters = method_parameters(cfg)
     results = []
