@@ -52,7 +52,7 @@ def measure(obs: str, steps: int, threads: int, encoder: str = "film") -> dict:
     from hsr_curate.config import TrainConfig
     from hsr_curate.sim.layout import ENV_STATE_KEY, layout
     from hsr_curate.train.policy import BundledConfig
-    from hsr_curate.train.trainer import FitOptions, Stage, fit
+    from hsr_curate.train.trainer import FitOptions, Phase, fit
 
     torch.set_num_threads(threads)
     tc = TrainConfig(obs=obs, encoder=encoder)
@@ -68,11 +68,11 @@ def measure(obs: str, steps: int, threads: int, encoder: str = "film") -> dict:
     idx = np.arange(len(pool))
     opts = FitOptions(batch_size=tc.batch_size, lr=tc.lr, save_every=10**9, state_noise=tc.state_noise)
     with tempfile.TemporaryDirectory() as d:
-        fit(pool, [Stage("warm", 20, [(idx, 1.0)])], cfg, norm, opts, d)
+        fit(pool, [Phase("warm", 20, [(idx, 1.0)])], cfg, norm, opts, d)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        res = fit(pool, [Stage("a", steps // 2, [(idx[: len(idx) // 2], 0.5), (idx[len(idx) // 2 :], 0.5)]),
-                         Stage("b", steps - steps // 2, [(idx, 1.0)])], cfg, norm, opts, d)  # fmt: skip
+        res = fit(pool, [Phase("a", steps // 2, [(idx[: len(idx) // 2], 0.5), (idx[len(idx) // 2 :], 0.5)]),
+                         Phase("b", steps - steps // 2, [(idx, 1.0)])], cfg, norm, opts, d)  # fmt: skip
         secs = time.perf_counter() - t0
     n_params = sum(p.numel() for p in res.model.parameters())
     return {"samples_per_s": steps * tc.batch_size / secs, "batch": tc.batch_size, "params": n_params}

@@ -1,8 +1,9 @@
 """Provenance of a written subset: which source frames each retrieved episode came from.
 
 ``manifest.parquet`` has one row per written segment (source, revision, source episode, episode-
-local ``[from_frame, to_frame)``, retrieval stage, subtask, score, weight); ``manifest.json`` holds
-the summary. Together they let anyone re-derive a retrieved dataset from the prior, or audit it.
+local ``[from_frame, to_frame)``, retrieval set (column ``stage``), subtask, score, weight);
+``manifest.json`` holds the summary. Together they let anyone re-derive a retrieved dataset from
+the prior, or audit it.
 """
 
 from __future__ import annotations
@@ -29,6 +30,29 @@ MANIFEST_COLUMNS: dict[str, str] = {
     "score": "float64",
     "weight": "float64",
 }
+#: the manifest's ``stage`` column names the *retrieval set* a row is in (the column keeps its
+#: documented name); each set and the subset dir it is copied to, in the order sets are written
+#: and reported. HSR writes ``lang`` (D_lang) then ``rerank`` (D_rerank); a baseline writes one set
+#: named for its method, into ``d_lang/``, the dir ``train`` reads as a single-set method's
+#: retrieved data (so training on a baseline reads what it always did).
+RETRIEVAL_SETS: dict[str, str] = {
+    "lang": "d_lang",
+    "rerank": "d_rerank",
+    "br": "d_lang",
+    "flow": "d_lang",
+    "iwr": "d_lang",
+    "strap": "d_lang",
+    "random": "d_lang",
+    "all": "d_lang",
+    "oracle": "d_lang",
+}
+
+
+def subset_dir(retrieval_set: str) -> str | None:
+    """The subset dir (``d_lang``/``d_rerank``) of a manifest ``stage`` label; None if unknown."""
+    return RETRIEVAL_SETS.get(str(retrieval_set))
+
+
 _OPTIONAL_DEFAULTS = {"source_revision": None, "stage": "", "subtask": "", "score": np.nan, "weight": 1.0}
 
 

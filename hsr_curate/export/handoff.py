@@ -16,11 +16,11 @@ from pathlib import Path
 import pandas as pd
 
 from hsr_curate.console import warn
+from hsr_curate.data.manifest import RETRIEVAL_SETS, subset_dir
 from hsr_curate.errors import DataError, HsrError
 from hsr_curate.export.weights import WEIGHTS_FILE, range_weights, weighted, write_weights
 from hsr_curate.fsutil import atomic_dir
 
-SUBSET_DIRS = {"lang": "d_lang", "rerank": "d_rerank"}
 #: lerobot 0.6.1 has no per-frame weights; its open PR #4222 reads this file (see export/weights.py)
 STATIC_WEIGHTS_USAGE = (
     "lerobot-train ... --sample_weighting.type=static --sample_weighting.weights_path={path} "
@@ -42,14 +42,15 @@ def read_retrieval(out_dir: str | Path) -> dict:
 
 
 def find_subsets(out_dir: str | Path) -> dict[str, Path]:
-    """Stage -> subset dir that exists in ``out_dir`` (from retrieval.json's stages, else the defaults)."""
+    """Retrieval set -> subset dir that exists in ``out_dir`` (from retrieval.json's ``stages``, else
+    every known set's default dir)."""
     out_dir = Path(out_dir)
-    stages = read_retrieval(out_dir).get("stages") or {}
+    sets = read_retrieval(out_dir).get("stages") or {}
     found = {}
-    for stage in stages or SUBSET_DIRS:
-        name = (stages.get(stage) or {}).get("dir") or SUBSET_DIRS.get(stage, f"d_{stage}")
-        if (out_dir / name / "meta" / "info.json").is_file():
-            found[stage] = out_dir / name
+    for name in sets or RETRIEVAL_SETS:
+        dirname = (sets.get(name) or {}).get("dir") or subset_dir(name) or f"d_{name}"
+        if (out_dir / dirname / "meta" / "info.json").is_file() and out_dir / dirname not in found.values():
+            found[name] = out_dir / dirname
     return found
 
 

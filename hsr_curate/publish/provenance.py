@@ -16,7 +16,8 @@ import pandas as pd
 
 from hsr_curate.errors import DataError
 
-#: subset directory name -> manifest stage (the retrieval contract in docs/ARCHITECTURE.md)
+#: subset directory name -> manifest ``stage`` (retrieval set) when retrieval.json names no ``dir``
+#: (the retrieval contract in docs/ARCHITECTURE.md; a baseline's one set is in d_lang/ too)
 STAGE_OF_DIR = {"d_lang": "lang", "d_rerank": "rerank"}
 #: where a retrieval dir may already hold a retrieved-task histogram (first match wins)
 HISTOGRAM_CANDIDATES = ("retrieved_tasks.png", "histogram.png", "report/*.png")
@@ -130,11 +131,12 @@ def _read_json(path: Path) -> dict:
 
 
 def _stage(subset: Path, retrieval: dict) -> str:
-    if subset.name in STAGE_OF_DIR:
-        return STAGE_OF_DIR[subset.name]
+    """The retrieval set (manifest ``stage``) a subset dir holds: retrieval.json's ``dir`` first."""
     for stage, st in (retrieval.get("stages") or {}).items():
         if isinstance(st, dict) and st.get("dir") == subset.name:
             return str(stage)
+    if subset.name in STAGE_OF_DIR:
+        return STAGE_OF_DIR[subset.name]
     final = retrieval.get("final_stage")
     if not final:
         raise DataError(

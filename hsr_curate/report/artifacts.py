@@ -74,6 +74,11 @@ class Run:
         return str(self.summary.get("final_stage") or "lang")
 
     @property
+    def first_stage(self) -> str:
+        """The first retrieval set (HSR's D_lang, or a single-set method's one set)."""
+        return str(next(iter(self.summary.get("stages") or {}), None) or self.final_stage)
+
+    @property
     def queries(self) -> list[str]:
         return list(self.summary.get("queries") or [])
 

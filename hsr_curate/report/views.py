@@ -162,7 +162,7 @@ def query_views(run: Run, lengths: pd.Series, plan_subtasks: list[dict]) -> list
     """Per query (plan subtask, or the full instruction): similarity, top prior tasks, kept ranges."""
     if not run.queries:
         return []
-    lang = run.rows("lang")
+    lang = run.rows(run.first_stage)  # the language set (hsr), or the one set of a baseline
     rerank = run.rows("rerank") if "rerank" in run.summary.get("stages", {}) else None
     kept = segments_by_episode(run.rows())  # what the final dataset holds of each episode
     facts = {int(p.get("subtask", i)): p for i, p in enumerate(run.per_query)}

@@ -1,7 +1,7 @@
 """The one protocol every retrieval method implements, and the context they share.
 
 A method only *selects*: it turns a :class:`RetrievalContext` (prior, target demos, plan subtasks,
-config) into a :class:`Selection` (manifest rows per stage). Writing datasets, cards and summaries
+config) into a :class:`Selection` (manifest rows per retrieval set). Writing datasets, cards and summaries
 is the pipeline's job and identical for every method, so HSR and the baselines produce the same
 artifact set and differ only in what they pick. Expensive shared inputs (the behaviour encoder,
 latents, instruction embeddings) are computed lazily once per context and reused by all methods.
@@ -18,13 +18,14 @@ import pandas as pd
 
 from hsr_curate.config import RetrieveConfig
 from hsr_curate.data import Source
+from hsr_curate.data.manifest import RETRIEVAL_SETS
 from hsr_curate.errors import HsrError
 
 MANIFEST_COLUMNS = [
     "episode_index",  # in the source prior
     "from_frame",  # episode-local, inclusive
     "to_frame",  # episode-local, exclusive
-    "stage",  # lang | rerank
+    "stage",  # the retrieval set: lang | rerank (hsr), else the method's (data.manifest.RETRIEVAL_SETS)
     "subtask",  # the query (plan subtask or full instruction) this row is attributed to; "" when none
     "subtask_index",  # its index in retrieval.json "queries"; -1 when none
     "score",  # higher is better; what it measures is score_kind
@@ -36,7 +37,7 @@ MANIFEST_COLUMNS = [
     "subtasks",  # every query that retrieved this row ("0,2"), for per-subtask attribution
 ]
 
-#: what a manifest row's ``score`` is (its ``score_kind``), per method and stage
+#: what a manifest row's ``score`` is (its ``score_kind``), per method and retrieval set
 SCORE_KINDS = {
     "cosine": "cosine similarity of instruction embeddings (language stage: hsr lang, language)",
     "neg_l2": "max over target frames of -L2 distance in the method's latent (hsr rerank, br, flow)",
@@ -63,12 +64,18 @@ class Selection:
     stats: dict = field(default_factory=dict)
     scores: pd.DataFrame | None = None
 
-    def stage(self, name: str) -> pd.DataFrame:
+    def set_rows(self, name: str) -> pd.DataFrame:
+        """The rows of retrieval set ``name`` (manifest column ``stage``)."""
         return self.rows[self.rows["stage"] == name]
 
     @property
-    def stages(self) -> list[str]:
-        return [s for s in ("lang", "rerank") if (self.rows["stage"] == s).any()]
+    def retrieval_sets(self) -> list[str]:
+        """The sets present, in ``RETRIEVAL_SETS`` order (the last one is the final set)."""
+        present = set(self.rows["stage"])
+        unknown = sorted(present - set(RETRIEVAL_SETS))
+        if unknown:  # a method's label without a subset dir: a programming error, not user input
+            raise ValueError(f"retrieval set(s) {unknown} not in data.manifest.RETRIEVAL_SETS")
+        return [s for s in RETRIEVAL_SETS if s in present]
 
 
 @dataclass

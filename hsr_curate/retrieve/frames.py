@@ -59,7 +59,7 @@ def frame_rows(
     episode_index: np.ndarray,
     frame_index: np.ndarray,
     scores: np.ndarray,
-    stage: str,
+    retrieval_set: str,
     subtask: np.ndarray | int = -1,
     weight: np.ndarray | None = None,
     score_kind: str = "none",
@@ -94,7 +94,7 @@ def frame_rows(
             "episode_index": starts[:, 0],
             "from_frame": starts[:, 1],
             "to_frame": [s.to_frame for s in segs],
-            "stage": stage,
+            "stage": retrieval_set,
             "subtask": sub[first].astype(np.int64),
             "score": np.bincount(run, weights=sc, minlength=len(segs)) / counts,
             "score_kind": score_kind,
@@ -106,14 +106,14 @@ def frame_rows(
     return df
 
 
-def episode_rows(episodes: pd.DataFrame, stage: str = "lang", **columns) -> pd.DataFrame:
+def episode_rows(episodes: pd.DataFrame, retrieval_set: str, **columns) -> pd.DataFrame:
     """Manifest rows for whole episodes (``episodes`` has ``episode_index`` and ``length``)."""
     df = pd.DataFrame(
         {
             "episode_index": episodes["episode_index"].to_numpy(np.int64),
             "from_frame": 0,
             "to_frame": episodes["length"].to_numpy(np.int64),
-            "stage": stage,
+            "stage": retrieval_set,
         }
     )
     for k, v in columns.items():

@@ -40,7 +40,7 @@ def _language(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFrame, 
 
 
 def language_rows(ctx: RetrievalContext, queries: list[str]) -> tuple[pd.DataFrame, dict]:
-    """Stage ``lang`` rows (whole episodes) and the per-query facts for ``retrieval.json``."""
+    """Retrieval set ``lang`` rows (whole episodes) and the per-query facts for ``retrieval.json``."""
     lang, per_query = _language(ctx, queries)
     if lang.empty:
         raise HsrError(
@@ -108,7 +108,7 @@ def baseline_budget(ctx: RetrievalContext) -> tuple[int | None, str]:
     if lang.empty:
         lang_frames = int(round(np.mean(ctx.prior_episodes["length"]) * len(queries)))
     else:
-        lang_frames = n_frames(episode_rows(lang))
+        lang_frames = n_frames(episode_rows(lang, "lang"))
     rerank = keep_count(cfg.keep_frames, lang_frames)
     if cfg.budget == "rerank":
         return rerank, "hsr_rerank"

@@ -16,12 +16,12 @@ import pandas as pd
 from hsr_curate import __version__
 from hsr_curate.console import dumps
 from hsr_curate.data import Segment
+from hsr_curate.data.manifest import subset_dir
 from hsr_curate.export.weights import WEIGHTS_FILE, subset_weights, weighted, write_weights
 from hsr_curate.retrieve.base import SCORES_FILE, RetrievalContext, Selection
 from hsr_curate.retrieve.frames import n_frames
 
 CARDS_DIR = Path(__file__).resolve().parent.parent / "cards"
-SUBSET_DIRS = {"lang": "d_lang", "rerank": "d_rerank"}
 
 
 def task_histogram(rows: pd.DataFrame) -> list[dict]:
@@ -33,7 +33,7 @@ def task_histogram(rows: pd.DataFrame) -> list[dict]:
     return [{"task": t, "frames": int(f), "share": float(f) / total} for t, f in frames.items()]
 
 
-def stage_counts(rows: pd.DataFrame, prior_frames: int) -> dict:
+def set_counts(rows: pd.DataFrame, prior_frames: int) -> dict:
     f = n_frames(rows)
     return {
         "segments": len(rows),
@@ -79,13 +79,13 @@ def pool_line(c: dict) -> str:
 def summary(ctx: RetrievalContext, method, sel: Selection, rows: pd.DataFrame, parameters: dict) -> dict:
     prior_frames = int(ctx.prior.episodes["length"].sum())
     queries = sel.stats.get("queries", [])
-    stages = {}
-    for stage in sel.stages:
-        r = rows[rows["stage"] == stage]
-        stages[stage] = {
-            **stage_counts(r, prior_frames),
+    sets = {}  # retrieval.json "stages": one entry per retrieval set (manifest column ``stage``)
+    for name in sel.retrieval_sets:
+        r = rows[rows["stage"] == name]
+        sets[name] = {
+            **set_counts(r, prior_frames),
             **label_counts(r, ctx.prior_episodes),
-            "dir": SUBSET_DIRS[stage],
+            "dir": subset_dir(name),
             "per_subtask": per_subtask_counts(r, queries) if queries else [],
             "histogram": task_histogram(r),
         }
@@ -118,8 +118,8 @@ def summary(ctx: RetrievalContext, method, sel: Selection, rows: pd.DataFrame, p
             "skills_dir": _abs(ctx.plan.get("_skills_dir")) if ctx.plan else None,  # the gate's skills
         },
         "parameters": parameters,
-        "stages": stages,
-        "final_stage": sel.stages[-1] if sel.stages else None,
+        "stages": sets,
+        "final_stage": sel.retrieval_sets[-1] if sel.retrieval_sets else None,
         "method_stats": {k: v for k, v in sel.stats.items() if k != "queries"},
         "queries": queries,
     }
@@ -129,7 +129,7 @@ def _abs(path) -> str | None:
     return str(Path(path).resolve()) if path is not None else None
 
 
-def _render_card(summ: dict, stage: str, method_doc: str) -> str:
+def _render_card(summ: dict, retrieval_set: str, method_doc: str) -> str:
     """The subset's README.md. Cards get published, so local paths appear by name only
     (``retrieval.json`` keeps the full paths for this machine)."""
     from jinja2 import Environment, FileSystemLoader, StrictUndefined
@@ -137,16 +137,16 @@ def _render_card(summ: dict, stage: str, method_doc: str) -> str:
     env = Environment(
         loader=FileSystemLoader(CARDS_DIR), undefined=StrictUndefined, keep_trailing_newline=True
     )
-    st = summ["stages"][stage]
+    st = summ["stages"][retrieval_set]
     per_query = summ["method_stats"].get("per_query", [])
     return env.get_template("subset.md.j2").render(
         license="other",
-        title=f'{summ["method"]} retrieval ({SUBSET_DIRS[stage]}) for "{summ["target"]["task"]}"',
+        title=f'{summ["method"]} retrieval ({st["dir"]}) for "{summ["target"]["task"]}"',
         description=f"Retrieved from `{summ['prior']['repo_id']}` for target `{summ['target']['repo_id']}`.",
         method=summ["method"],
         method_doc=method_doc,
         features=summ["method_stats"].get("features") or "—",
-        stage=stage,
+        stage=retrieval_set,
         prior={**summ["prior"], "root": Path(summ["prior"]["root"]).name},
         target=summ["target"],
         plan={
@@ -183,10 +183,10 @@ def write_outputs(
     if not no_copy:
         from hsr_curate.data.writer import write_episodes, write_segments
 
-        for stage in sel.stages:
-            r = rows[rows["stage"] == stage]
-            dest = out / SUBSET_DIRS[stage]
-            repo_id = f"{ctx.prior.repo_id.split('/')[-1]}_{method.name}_{SUBSET_DIRS[stage]}"
+        for name in sel.retrieval_sets:
+            r = rows[rows["stage"] == name]
+            dest = out / summ["stages"][name]["dir"]
+            repo_id = f"{ctx.prior.repo_id.split('/')[-1]}_{method.name}_{dest.name}"
             lengths = ctx.prior_episodes.set_index("episode_index")["length"]
             whole = (r["from_frame"] == 0).all() and (
                 r["to_frame"].to_numpy() == lengths.loc[r["episode_index"]].to_numpy()
@@ -203,10 +203,12 @@ def write_outputs(
                 write_segments(ctx.prior, sorted(segs), dest, repo_id=f"local/{repo_id}")
             if weighted(r):  # e.g. IWR: the weights as lerobot's static sample weighter reads them
                 write_weights(dest / WEIGHTS_FILE, subset_weights(r, dest))
-            (dest / "README.md").write_text(_render_card(summ, stage, method_doc))
+            (dest / "README.md").write_text(_render_card(summ, name, method_doc))
     else:
-        for stage in sel.stages:
-            (out / f"README.{SUBSET_DIRS[stage]}.md").write_text(_render_card(summ, stage, method_doc))
+        for name in sel.retrieval_sets:
+            (out / f"README.{summ['stages'][name]['dir']}.md").write_text(
+                _render_card(summ, name, method_doc)
+            )
     _write_manifest(out, rows, summ)
     if sel.scores is not None:
         sel.scores.to_parquet(out / SCORES_FILE, index=False)

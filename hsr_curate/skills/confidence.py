@@ -127,7 +127,7 @@ def _train_or_load(
     from hsr_curate.scale.jobs import ShardedEmbedder
     from hsr_curate.scale.options import engine_from
     from hsr_curate.train.policy import BundledConfig, Normalizer, read_checkpoint, save_checkpoint
-    from hsr_curate.train.trainer import FitOptions, Pool, Stage, fit
+    from hsr_curate.train.trainer import FitOptions, Phase, Pool, fit
 
     done = cache_root() / "score" / key
     # the encoding part runs on --engine (identical vectors on every engine); the finetune is one job
@@ -162,7 +162,7 @@ def _train_or_load(
             if show_progress
             else None
         )
-        res = fit(pool, [Stage("score", cfg.steps, [(train_idx, 1.0)])], bcfg, norm, opts, work, on_step=cb)
+        res = fit(pool, [Phase("score", cfg.steps, [(train_idx, 1.0)])], bcfg, norm, opts, work, on_step=cb)
     with atomic_dir(done, overwrite=True) as tmp:
         save_checkpoint(tmp, res.model, bcfg, norm, {"score": {"key": key}})
     shutil.rmtree(work, ignore_errors=True)

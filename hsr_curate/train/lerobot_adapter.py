@@ -3,7 +3,7 @@
 Everything model-side is lerobot's: the config class (``make_policy_config``), the policy built from
 dataset metadata (``make_policy``), its pre/post-processors (normalisation with the stats of every
 dataset the run uses, aggregated by lerobot), ``policy.forward`` for the loss and
-``save_pretrained``/``from_pretrained`` for the checkpoint. This file only supplies the stage plan:
+``save_pretrained``/``from_pretrained`` for the checkpoint. This file only supplies the phase plans:
 which datasets, mixed how, for how many steps, and the checkpoint/resume bookkeeping. The optimiser
 is the policy's own preset (``optimizer_lr`` ... , settable through ``lerobot_overrides`` like any
 other policy-config field); ``lr`` and ``augment`` of :class:`TrainConfig` apply to the bundled
@@ -81,7 +81,7 @@ def _stats(srcs: dict[str, Source]) -> dict:
     return aggregate_stats(stats)
 
 
-def _stage_indices(sizes: list[int], weights: list[float], n: int, seed: int) -> np.ndarray:
+def _phase_indices(sizes: list[int], weights: list[float], n: int, seed: int) -> np.ndarray:
     """``n`` indices into the concatenation of datasets of ``sizes``, each part drawn with its weight."""
     rng = np.random.default_rng(seed)
     w = np.asarray(weights, dtype=np.float64)
@@ -109,7 +109,7 @@ def train_lerobot(
     show_progress: bool,
     stop_after: int | None,
 ):
-    """Run the stage plan with a lerobot policy; write a checkpoint ``load_checkpoint`` reads."""
+    """Run the phase plans with a lerobot policy; write a checkpoint ``load_checkpoint`` reads."""
     import torch
     from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -137,12 +137,12 @@ def train_lerobot(
     datasets = {n: LeRobotDataset(s.repo_id, root=s.root, delta_timestamps=delta) for n, s in srcs.items()}
     cams = list(tgt.meta.camera_keys)
     ckpt = work / "checkpoints" / "last"
-    step, saved_stage, log = 0, -1, []
+    step, saved_phase, log = 0, -1, []
     opt_state = None
     if (ckpt / "trainer.pt").is_file():
         saved = torch.load(ckpt / "trainer.pt", weights_only=False)
         policy.load_state_dict(saved["model"])
-        step, saved_stage, log, opt_state = saved["step"], saved["stage"], saved["log"], saved["optimizer"]
+        step, saved_phase, log, opt_state = saved["step"], saved["stage"], saved["log"], saved["optimizer"]
     resumed = step or None
     bounds = np.cumsum([0] + [p.steps for p in plans])
     total, t0, done_here = int(bounds[-1]), time.perf_counter(), 0
@@ -155,7 +155,7 @@ def train_lerobot(
                 continue
             parts = [(datasets[n], w) for n, w in plan.parts if w > 0]
             concat = torch.utils.data.ConcatDataset([d for d, _ in parts])
-            order = _stage_indices(
+            order = _phase_indices(
                 [len(d) for d, _ in parts],
                 [w for _, w in parts],
                 plan.steps * config.batch_size,
@@ -166,7 +166,7 @@ def train_lerobot(
                 concat, batch_size=config.batch_size, sampler=order.tolist(), num_workers=0
             )
             opt = pcfg.get_optimizer_preset().build(policy.get_optim_params())
-            if opt_state is not None and saved_stage == si:
+            if opt_state is not None and saved_phase == si:
                 opt.load_state_dict(opt_state)
             opt_state = None
             for batch in loader:

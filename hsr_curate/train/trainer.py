@@ -1,7 +1,7 @@
-"""The bundled policy's training loop: staged, mixture-sampled, checkpointed, resumable, seeded.
+"""The bundled policy's training loop: phased, mixture-sampled, checkpointed, resumable, seeded.
 
-One :class:`Pool` holds every frame a run uses (all stages), normalised once with one set of
-statistics so the stages of a two-stage run share a normaliser. A :class:`Stage` is a number of
+One :class:`Pool` holds every frame a run uses (all phases), normalised once with one set of
+statistics so the phases of a two-stage run share a normaliser. A :class:`Phase` is a number of
 steps over a weighted mixture of frame subsets of the pool (e.g. 50 % target / 50 % retrieved).
 Every random draw (init, sampling, augmentation) comes from seeded generators whose state is saved
 with each checkpoint, so an interrupted run resumed from ``checkpoints/last`` ends bit-identical to
@@ -25,7 +25,7 @@ from hsr_curate.train.policy import BundledConfig, Normalizer, build_model, chun
 
 
 @dataclass
-class Stage:
+class Phase:
     """``steps`` optimiser steps over a mixture of pool subsets: ``parts`` = [(frame indices, weight)].
 
     ``frame_weights`` (one per part, None = uniform) weight frames *within* a part, e.g. IWR's
@@ -173,7 +173,7 @@ def _sample(parts: list[tuple], n: int, gen):
 
 def fit(
     pool: Pool,
-    stages: list[Stage],
+    phases: list[Phase],
     cfg: BundledConfig,
     norm: Normalizer,
     opts: FitOptions,
@@ -182,7 +182,7 @@ def fit(
     on_step: Callable[[int, int, float], None] | None = None,
     stop_after: int | None = None,
 ) -> FitResult:
-    """Train through ``stages`` in order; checkpoint to ``work_dir/checkpoints/last`` every
+    """Train through ``phases`` in order; checkpoint to ``work_dir/checkpoints/last`` every
     ``opts.save_every`` steps and at the end; resume from it when present.
 
     ``stop_after`` ends this call after that many global steps (a checkpoint is written), as a
@@ -205,25 +205,25 @@ def fit(
             (torch.from_numpy(np.asarray(i, dtype=np.int64)), float(w), probs(fw))
             for (i, w), fw in zip(s.parts, s.frame_weights or [None] * len(s.parts), strict=True)
         ]
-        for s in stages
+        for s in phases
     ]
-    for s, ps in zip(stages, parts, strict=True):
+    for s, ps in zip(phases, parts, strict=True):
         if s.steps > 0 and not any(len(i) for i, _, _ in ps):
-            raise ValueError(f"stage '{s.name}' has no frames")
+            raise ValueError(f"phase '{s.name}' has no frames")
         ps[:] = [(i, w, p) for i, w, p in ps if len(i) and w > 0]
-    bounds = np.cumsum([0] + [s.steps for s in stages])
+    bounds = np.cumsum([0] + [s.steps for s in phases])
     total = int(bounds[-1])
     ckpt = Path(work_dir) / "checkpoints" / "last"
     step, log, resumed = 0, [], None
     opt_state = sched_state = None
-    saved_stage, running = -1, None
+    saved_phase, running = -1, None
     if (ckpt / "trainer.pt").is_file():
         saved = torch.load(ckpt / "trainer.pt", weights_only=False)
         model.load_state_dict(load_file(str(ckpt / "model.safetensors")))
         step, log, resumed = int(saved["step"]), list(saved["log"]), int(saved["step"])
         gen.set_state(saved["gen"])
         opt_state, sched_state = saved["optimizer"], saved["scheduler"]
-        saved_stage, running = int(saved["stage"]), saved["running"]
+        saved_phase, running = int(saved["stage"]), saved["running"]  # on-disk key: "stage"
 
     def save() -> None:
         with atomic_dir(ckpt, overwrite=True) as tmp:
@@ -243,13 +243,13 @@ def fit(
 
     t0, done_here, si = time.perf_counter(), 0, 0
     model.train()
-    for si, stage in enumerate(stages):
+    for si, phase in enumerate(phases):
         hi = int(bounds[si + 1])
-        if step >= hi or stage.steps == 0:
+        if step >= hi or phase.steps == 0:
             continue
         opt = make_optimizer(model, opts)
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(stage.steps))
-        if opt_state is not None and saved_stage == si:  # resuming inside this stage
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(phase.steps))
+        if opt_state is not None and saved_phase == si:  # resuming inside this phase
             opt.load_state_dict(opt_state)
             sched.load_state_dict(sched_state)
         else:
@@ -271,7 +271,7 @@ def fit(
             lv = loss.item()
             running = lv if running is None else 0.95 * running + 0.05 * lv
             if step % opts.log_every == 0 or step == hi:
-                log.append({"step": step, "stage": stage.name, "loss": round(running, 6)})
+                log.append({"step": step, "stage": phase.name, "loss": round(running, 6)})
             if on_step is not None:
                 on_step(step, total, running)
             if (

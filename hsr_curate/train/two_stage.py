@@ -1,19 +1,19 @@
 """Training modes of §IV-C as data, and the one ``train()`` the CLI and the bench call.
 
-A mode is a list of stages over named datasets (``target``, ``d_lang``, ``d_rerank``):
+A mode is a list of phases (:class:`PhasePlan`) over named datasets (``target``, ``d_lang``, ``d_rerank``):
 
 * ``two-stage``: pretrain on D_lang (``pretrain_on: rerank``: D_rerank), then finetune on
   D_target ∪ D_rerank (``finetune_on``: or D_target ∪ D_lang, or D_target only). The paper's
   real-robot recipe is ``pretrain_on: rerank`` + ``finetune_on: target``: pretrain on the reranked
   top ~3 % of prior frames, then finetune on the target alone;
-* ``cotrain``: one stage on D_target ∪ D_retrieved (D_rerank if present, else D_lang);
+* ``cotrain``: one phase on D_target ∪ D_retrieved (D_rerank if present, else D_lang);
 * ``bc``: D_target only.
 
 Every mode runs ``pretrain_steps + finetune_steps`` steps in total, so comparisons are fair.
 Whenever target data is mixed with retrieved data, a batch draws ``target_ratio`` of its samples
 from the target (5 demos would otherwise drown in thousands of retrieved frames). Backends (the
 bundled policy here, lerobot policies in :mod:`hsr_curate.train.lerobot_adapter`) receive the
-stage plan and the opened datasets; they do not know which mode produced them.
+phase plans and the opened datasets; they do not know which mode produced them.
 """
 
 from __future__ import annotations
@@ -35,12 +35,13 @@ from hsr_curate.config import TrainConfig
 from hsr_curate.console import warn
 from hsr_curate.data import Source, open_dataset
 from hsr_curate.data.compat import check_retrieved
+from hsr_curate.data.manifest import subset_dir
 from hsr_curate.errors import DataError, HsrError
 from hsr_curate.fsutil import atomic_dir, check_writable, write_text_atomic
 
 
 @dataclass
-class StagePlan:
+class PhasePlan:
     """``steps`` over a weighted mixture of named datasets."""
 
     name: str
@@ -69,7 +70,7 @@ class RunResult:
 
 @dataclass
 class TrainSet:
-    """A dataset a stage trains on: a whole LeRobot dataset, or frame ranges of one.
+    """A dataset a phase trains on: a whole LeRobot dataset, or frame ranges of one.
 
     ``segments`` (episode_index, from_frame, to_frame) comes from a ``retrieve --no-copy`` output's
     ``manifest.parquet``: training then reads those ranges straight from the prior (each range its
@@ -142,8 +143,8 @@ class TrainSet:
         )
 
 
-def describe_stages(plans: list[StagePlan], frames: dict[str, int], sets: dict) -> list[dict]:
-    """What each stage trained on, for ``run.json`` (shared by every training backend)."""
+def describe_stages(plans: list[PhasePlan], frames: dict[str, int], sets: dict) -> list[dict]:
+    """What each phase trained on, for ``run.json``'s ``stages`` (shared by every training backend)."""
     return [
         {
             "name": p.name,
@@ -162,19 +163,19 @@ def describe_stages(plans: list[StagePlan], frames: dict[str, int], sets: dict) 
     ]
 
 
-def plan_stages(config: TrainConfig, available: set[str]) -> list[StagePlan]:
-    """The stage plan for ``config.mode`` given which datasets exist (``target`` always does)."""
+def plan_phases(config: TrainConfig, available: set[str]) -> list[PhasePlan]:
+    """The phase plans for ``config.mode`` given which datasets exist (``target`` always does)."""
     total = config.pretrain_steps + config.finetune_steps
     r = config.target_ratio
     if not 0 < r <= 1:
         raise HsrError(f"train: target_ratio must be in (0, 1], got {r}")
     if config.mode == "bc":
-        return [StagePlan("bc", total, [("target", 1.0)])]
+        return [PhasePlan("bc", total, [("target", 1.0)])]
     if config.mode == "cotrain":
         retrieved = "d_rerank" if "d_rerank" in available else "d_lang"
         if retrieved not in available:
             raise HsrError("train --mode cotrain: the retrieval output has neither d_rerank/ nor d_lang/")
-        return [StagePlan("cotrain", total, _mix(r, retrieved))]
+        return [PhasePlan("cotrain", total, _mix(r, retrieved))]
     pre = f"d_{config.pretrain_on}"
     if pre not in available:
         raise HsrError(
@@ -189,8 +190,8 @@ def plan_stages(config: TrainConfig, available: set[str]) -> list[StagePlan]:
             warn(f"retrieval output has no {other}/: finetuning on the target only")
         fine = [("target", 1.0)]
     return [
-        StagePlan("pretrain", config.pretrain_steps, [(pre, 1.0)]),
-        StagePlan("finetune", config.finetune_steps, fine),
+        PhasePlan("pretrain", config.pretrain_steps, [(pre, 1.0)]),
+        PhasePlan("finetune", config.finetune_steps, fine),
     ]
 
 
@@ -221,7 +222,9 @@ def open_inputs(target: Source | str | Path, retrieved_dir: Path | None, mode: s
 
 
 def _manifest_sets(retrieved_dir: Path) -> dict[str, TrainSet]:
-    """``d_lang`` / ``d_rerank`` as frame ranges of the prior (a ``--no-copy`` retrieval)."""
+    """``d_lang`` / ``d_rerank`` as frame ranges of the prior (a ``--no-copy`` retrieval): the rows
+    of the retrieval sets written to each dir (``stage`` ``lang``, or a baseline's one set, ->
+    ``d_lang``; ``rerank`` -> ``d_rerank``), as ``train`` would read the copied subsets."""
     summary_file = retrieved_dir / "retrieval.json"
     try:
         summary = json.loads(summary_file.read_text())
@@ -236,8 +239,9 @@ def _manifest_sets(retrieved_dir: Path) -> dict[str, TrainSet]:
             raise DataError(f"{retrieved_dir / 'manifest.parquet'}: column '{col}' missing")
     prior = open_dataset(prior_root, revision=summary["prior"].get("revision"))
     sets = {}
-    for stage, name in (("lang", "d_lang"), ("rerank", "d_rerank")):
-        r = rows[rows["stage"] == stage].sort_values(["episode_index", "from_frame"])
+    dirs = rows["stage"].map(subset_dir)
+    for name in ("d_lang", "d_rerank"):
+        r = rows[dirs == name].sort_values(["episode_index", "from_frame"])
         if len(r):
             cols = ["episode_index", "from_frame", "to_frame"] + (["weight"] if "weight" in r.columns else [])
             sets[name] = TrainSet(prior, r[cols].reset_index(drop=True))
@@ -287,7 +291,7 @@ def train(
     check_retrieved(
         {n: s.src for n, s in sets.items()}, retrieved_dir
     )  # the fps / dims check retrieve applies
-    plans = plan_stages(config, set(sets))
+    plans = plan_phases(config, set(sets))
     used = sorted(
         {n for p in plans if p.steps > 0 for n, _ in p.parts}, key=["target", "d_lang", "d_rerank"].index
     )
@@ -322,23 +326,23 @@ def train(
 
 @dataclass(frozen=True)
 class _View:
-    """A dataset as one stage sees it: its own instructions, or relabelled with the target's."""
+    """A dataset as one phase sees it: its own instructions, or relabelled with the target's."""
 
     name: str
     relabeled: bool
 
 
-def _mixed(plan: StagePlan) -> bool:
+def _mixed(plan: PhasePlan) -> bool:
     return len(plan.parts) > 1 and any(n == "target" for n, _ in plan.parts)
 
 
-def _relabeled(plan: StagePlan, name: str, views: list[_View]) -> bool:
+def _relabeled(plan: PhasePlan, name: str, views: list[_View]) -> bool:
     return name != "target" and _mixed(plan) and _View(name, True) in views
 
 
-def pool_views(plans: list[StagePlan], relabel: bool) -> list[_View]:
-    """The pool's datasets, in a fixed order: retrieved data in a stage *with* the target (finetune,
-    co-train) is trained as the target task when ``relabel`` (``retrieved_task: target``); a stage of
+def pool_views(plans: list[PhasePlan], relabel: bool) -> list[_View]:
+    """The pool's datasets, in a fixed order: retrieved data in a phase *with* the target (finetune,
+    co-train) is trained as the target task when ``relabel`` (``retrieved_task: target``); a phase of
     prior data alone (two-stage pretraining) keeps the prior's own instructions."""
     out: list[_View] = []
     for p in plans:
@@ -400,7 +404,7 @@ def _train_bundled(
     from hsr_curate.text import get_embedder
     from hsr_curate.train.data import concat_frames
     from hsr_curate.train.policy import BundledConfig, Normalizer, read_checkpoint, save_checkpoint
-    from hsr_curate.train.trainer import FitOptions, Pool, Stage, fit, write_log
+    from hsr_curate.train.trainer import FitOptions, Phase, Pool, fit, write_log
 
     tgt = sets["target"].src
     lowdim = config.obs == "lowdim"
@@ -457,8 +461,8 @@ def _train_bundled(
     pool = Pool(pool_frames, norm, text, cfg.chunk)
     rng = {v: np.arange(offsets[i], offsets[i + 1]) for i, v in enumerate(views)}
     weights = {n: s.frame_weights() for n, s in sets.items()}
-    stages = [
-        Stage(
+    phases = [
+        Phase(
             p.name,
             p.steps,
             [(rng[_View(n, _relabeled(p, n, views))], w) for n, w in p.parts],
@@ -483,15 +487,15 @@ def _train_bundled(
             bar.update(task, completed=step, status=f"loss {loss:.4f}")
 
         res = fit(
-            pool, stages, cfg, norm, opts, work, init_state, on_step if show_progress else None, stop_after
+            pool, phases, cfg, norm, opts, work, init_state, on_step if show_progress else None, stop_after
         )
-    stage_info = describe_stages(plans, {n: len(f) for n, f in loaded.items()}, sets)
+    phase_info = describe_stages(plans, {n: len(f) for n, f in loaded.items()}, sets)
     result = RunResult(
         out=out,
         mode=config.mode,
         policy="bundled",
         total_steps=res.steps_done,
-        stages=stage_info,
+        stages=phase_info,
         final_loss=res.log[-1]["loss"] if res.log else None,
         samples_per_s=res.samples_per_s,
         resumed_from=res.resumed_from,
@@ -504,7 +508,7 @@ def _train_bundled(
                 res.model,
                 cfg,
                 norm,
-                {"train": {"mode": config.mode, "stages": stage_info, "seed": config.seed}},
+                {"train": {"mode": config.mode, "stages": phase_info, "seed": config.seed}},
             )
             write_log(tmp / "train_log.jsonl", res.log)
     return result

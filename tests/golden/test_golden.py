@@ -85,17 +85,18 @@ def test_output_equals_golden(fresh, name):
         _same_frame(pd.read_parquet(DATA / name), pd.read_parquet(got), name)
 
 
-#: what each method's ``score`` is, per stage (hsr_curate.retrieve.base.SCORE_KINDS)
+#: what each method's ``score`` is, per retrieval set (manifest ``stage``;
+#: hsr_curate.retrieve.base.SCORE_KINDS)
 SCORE_KIND = {
     "hsr": {"lang": "cosine", "rerank": "neg_l2"},
     "language": {"lang": "cosine"},
-    "random": {"lang": "none"},
-    "all": {"lang": "none"},
-    "br": {"lang": "neg_l2"},
-    "flow": {"lang": "neg_l2"},
-    "iwr": {"lang": "log_weight"},
-    "strap": {"lang": "neg_dtw"},
-    "strap-images": {"lang": "neg_dtw"},
+    "random": {"random": "none"},
+    "all": {"all": "none"},
+    "br": {"br": "neg_l2"},
+    "flow": {"flow": "neg_l2"},
+    "iwr": {"iwr": "log_weight"},
+    "strap": {"strap": "neg_dtw"},
+    "strap-images": {"strap": "neg_dtw"},
 }
 
 

@@ -166,8 +166,8 @@ def test_frame_level_baseline_skips_failures_but_may_use_unlabelled_episodes(run
     )  # fmt: skip
     task = json.loads(r.stdout)["tasks"][0]
     eps = set(pd.read_parquet(run["dir"] / "br" / "manifest.parquet")["episode_index"])
-    assert not eps & FAILED and task["stages"]["lang"]["failed"] == 0
-    assert task["stages"]["lang"]["without_instruction"] == len(eps & NO_INSTRUCTION)
+    assert not eps & FAILED and task["stages"]["br"]["failed"] == 0
+    assert task["stages"]["br"]["without_instruction"] == len(eps & NO_INSTRUCTION)
     card = (run["dir"] / "br" / "README.d_lang.md").read_text()
     assert "This method does not read" in card
 

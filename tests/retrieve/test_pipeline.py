@@ -56,12 +56,14 @@ def test_every_baseline_produces_the_same_artifacts(synth, tmp_path, method):
         synth["prior"], synth["target"], out, cfg=fast_cfg(method=method, no_copy=True), plan=synth["plan"]
     )["tasks"][0]
     man = pd.read_parquet(out / "manifest.parquet")
-    assert set(man.stage) == {"lang"} and len(man) > 0
+    label = "lang" if method == "language" else method  # a baseline's one set is named for it
+    assert set(man.stage) == {label} and len(man) > 0
+    assert summ["stages"][label]["dir"] == "d_lang"  # where train reads a single-set method's data
     assert (man.to_frame > man.from_frame).all()
     assert json.loads((out / "retrieval.json").read_text())["method"] == method
     assert (out / "README.d_lang.md").is_file() and not (out / "d_lang").exists()
     assert summ["method_stats"]["features"] in (out / "README.d_lang.md").read_text()
-    frames = summ["stages"]["lang"]["frames"]
+    frames = summ["stages"][label]["frames"]
     if method in ("br", "iwr", "strap"):
         assert summ["method_stats"]["budget_basis"] == "paper"
         assert summ["method_stats"]["budget_frames"] == frames
@@ -75,7 +77,7 @@ def test_every_baseline_produces_the_same_artifacts(synth, tmp_path, method):
     if method == "all":
         assert frames == 12 * 30
     if method == "random":
-        assert summ["stages"]["lang"]["episodes"] == 2  # ceil(10% of 12)
+        assert summ["stages"]["random"]["episodes"] == 2  # ceil(10% of 12)
 
 
 @pytest.mark.parametrize("method", ["br", "iwr", "strap"])
@@ -88,7 +90,7 @@ def test_frame_baselines_share_hsr_budgets(synth, tmp_path, method, budget):
     ]
     hsr_lang = 6 * 30  # the plan's two subtasks x top 25% of 12 episodes, 30 frames each
     want = {"rerank": round(0.3 * hsr_lang), "matched": hsr_lang + round(0.3 * hsr_lang)}[budget]
-    assert summ["stages"]["lang"]["frames"] == want
+    assert summ["stages"][method]["frames"] == want
     assert summ["method_stats"]["budget_basis"] == f"hsr_{budget}"
     assert summ["parameters"]["budget"] == budget
 
@@ -283,7 +285,7 @@ def test_iwr_weights_reach_the_subset_and_the_sampler(synth, tmp_path):
     assert w["index"].tolist() == [int(ds[i]["index"]) for i in range(ds.num_frames)]
     lengths = (rows.to_frame - rows.from_frame).to_numpy()
     np.testing.assert_allclose(w["weight"], np.repeat(rows.weight.to_numpy(), lengths))
-    np.testing.assert_allclose(subset_frame_weights(out, out / "d_lang", "lang"), w["weight"])
+    np.testing.assert_allclose(subset_frame_weights(out, out / "d_lang", "iwr"), w["weight"])
     exp = export_manifest(out, tmp_path / "exp")
     src_w = pd.read_parquet(tmp_path / "exp" / "sample_weights.parquet")
     assert str(tmp_path / "exp" / "sample_weights.parquet") in exp["files"] and len(src_w) == len(w)

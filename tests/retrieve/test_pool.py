@@ -35,7 +35,7 @@ def test_language_methods_fail_clearly_frame_methods_still_work(unlabelled, synt
     res = retrieve(unlabelled, synth["target"], tmp_path / "br", fast_cfg(method="br", no_copy=True))
     task = res["tasks"][0]
     assert task["candidates"]["without_instruction"] == 6 and task["candidates"]["language_episodes"] == 0
-    assert task["stages"]["lang"]["without_instruction"] == task["stages"]["lang"]["episodes"] > 0
+    assert task["stages"]["br"]["without_instruction"] == task["stages"]["br"]["episodes"] > 0
     card = (tmp_path / "br" / "README.d_lang.md").read_text()
     assert "This method does not read" in card
     assert json.loads((tmp_path / "br" / "retrieval.json").read_text())["candidates"]["failed"] is None

@@ -86,7 +86,7 @@ def test_budget_and_strap_feature_flags(synth, tmp_path):
         _run([*base, "--method", "br", "--budget", "matched", "--out", str(tmp_path / "m")]).stdout
     )
     st = res["tasks"][0]
-    assert st["method_stats"]["budget_basis"] == "hsr_matched" and st["stages"]["lang"]["frames"] == 180 + 54
+    assert st["method_stats"]["budget_basis"] == "hsr_matched" and st["stages"]["br"]["frames"] == 180 + 54
     res = invoke(*base, "--method", "strap", "--strap-features", "images", "--out", str(tmp_path / "s"))
     err = res.stderr.strip().splitlines()
     assert (

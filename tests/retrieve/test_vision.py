@@ -102,7 +102,7 @@ def _precision(out, prior) -> float:
 def test_flow_retrieval_finds_the_same_motion(sliding, tmp_path):
     cfg = fast_cfg(method="flow", flow_fraction=0.2, no_copy=True)
     res = retrieve(sliding["prior"], sliding["target"], tmp_path / "fr", cfg=cfg)["tasks"][0]
-    assert res["stages"]["lang"]["frames"] == round(0.2 * 270)
+    assert res["stages"]["flow"]["frames"] == round(0.2 * 270)
     assert "optical flow" in res["method_stats"]["features"] and "GMFlow" in res["method_stats"]["features"]
     fr = _precision(tmp_path / "fr", sliding["prior"])
     random = [

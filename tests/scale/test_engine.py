@@ -216,7 +216,7 @@ def test_encode_cli_writes_features_and_resumes(sim_prior, sim_targets, tmp_path
     )  # fmt: skip
     assert r.exit_code == 0, r.stderr
     assert sorted(p.name for p in feats.glob("shard-*.parquet")) == before
-    assert json.loads(r.stdout)["tasks"][0]["stages"]["lang"]["frames"] > 0
+    assert json.loads(r.stdout)["tasks"][0]["stages"]["br"]["frames"] > 0
     shutil.rmtree(feats)
     bad = invoke("encode", str(sim_prior), "--features", str(feats), "--engine", "spark")
     assert bad.exit_code == 2 and "engine" in bad.stderr and not feats.exists()

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from hsr_curate.errors import HsrError
-from hsr_curate.train.two_stage import plan_stages
+from hsr_curate.train.two_stage import plan_phases
 
 ALL = {"target", "d_lang", "d_rerank"}
 
@@ -21,13 +21,13 @@ ALL = {"target", "d_lang", "d_rerank"}
     ],
 )
 def test_pretrain_and_finetune_sets(tiny_config, pretrain_on, finetune_on, pre, fine):
-    plans = plan_stages(tiny_config(pretrain_on=pretrain_on, finetune_on=finetune_on), ALL)
+    plans = plan_phases(tiny_config(pretrain_on=pretrain_on, finetune_on=finetune_on), ALL)
     assert [(p.name, p.steps, p.parts) for p in plans] == [("pretrain", 4, pre), ("finetune", 4, fine)]
 
 
 def test_pretrain_on_rerank_needs_d_rerank(tiny_config):
     with pytest.raises(HsrError, match="--pretrain-on rerank.*d_rerank"):
-        plan_stages(tiny_config(pretrain_on="rerank"), {"target", "d_lang"})
+        plan_phases(tiny_config(pretrain_on="rerank"), {"target", "d_lang"})
 
 
 def test_train_verb_runs_the_real_robot_recipe(target_root, retrieved_dir, tmp_path):

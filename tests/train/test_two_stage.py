@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hsr_curate.errors import HsrError
-from hsr_curate.train.two_stage import plan_stages, train, work_dir_for
+from hsr_curate.train.two_stage import plan_phases, train, work_dir_for
 
 
 def _weights(run):
@@ -36,17 +36,17 @@ def _weights(run):
     ],
 )
 def test_plan_stages(tiny_config, mode, available, expect):
-    plans = plan_stages(tiny_config(mode=mode), available)
+    plans = plan_phases(tiny_config(mode=mode), available)
     assert [(p.name, p.steps, p.parts) for p in plans] == expect
     assert sum(p.steps for p in plans) == 8  # same total in every mode
 
 
 def test_plan_stages_errors_and_target_only(tiny_config):
     with pytest.raises(HsrError, match="d_lang"):
-        plan_stages(tiny_config(mode="two-stage"), {"target"})
+        plan_phases(tiny_config(mode="two-stage"), {"target"})
     with pytest.raises(HsrError, match="cotrain"):
-        plan_stages(tiny_config(mode="cotrain"), {"target"})
-    plans = plan_stages(tiny_config(finetune_on="target"), {"target", "d_lang", "d_rerank"})
+        plan_phases(tiny_config(mode="cotrain"), {"target"})
+    plans = plan_phases(tiny_config(finetune_on="target"), {"target", "d_lang", "d_rerank"})
     assert plans[1].parts == [("target", 1.0)]
 
 
@@ -154,11 +154,11 @@ def test_retrieved_frames_beside_the_target_are_trained_as_the_target_task(tiny_
     two-stage pretraining on d_lang alone keeps the prior's own instructions."""
     from hsr_curate.train.two_stage import _View, pool_views
 
-    plans = plan_stages(tiny_config(mode="two-stage"), {"target", "d_lang", "d_rerank"})
+    plans = plan_phases(tiny_config(mode="two-stage"), {"target", "d_lang", "d_rerank"})
     lang, target = _View("d_lang", False), _View("target", False)
     assert pool_views(plans, relabel=True) == [lang, target, _View("d_rerank", True)]
     assert pool_views(plans, relabel=False) == [lang, target, _View("d_rerank", False)]
-    co = plan_stages(tiny_config(mode="cotrain"), {"target", "d_lang"})
+    co = plan_phases(tiny_config(mode="cotrain"), {"target", "d_lang"})
     assert _View("d_lang", True) in pool_views(co, relabel=True)
 
 

@@ -30,6 +30,6 @@ class BehaviorRetrieval:
         else:  # sharded, streamed, exact
             top = ctx.behavior_top_k(min(budget, ctx.prior.num_frames), sample=SCORE_SAMPLE)
         stats["budget_frames"] = int(len(top["index"]))
-        rows = frame_rows(top["episode_index"], top["frame_index"], top["score"], "lang", score_kind="neg_l2")
+        rows = frame_rows(top["episode_index"], top["frame_index"], top["score"], "br", score_kind="neg_l2")
         scores, stats["behavior_scores"] = score_sample(top)
         return Selection(rows, stats, scores)

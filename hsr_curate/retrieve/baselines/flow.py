@@ -24,7 +24,7 @@ class FlowRetrieval:
         v = ctx.vision("flow")
         budget, basis = fraction_budget(ctx, ctx.cfg.flow_fraction)
         top = v.prior_shards.top_k(v.target_z, budget, ctx.pool_episodes)
-        rows = frame_rows(top["episode_index"], top["frame_index"], top["score"], "lang", score_kind="neg_l2")
+        rows = frame_rows(top["episode_index"], top["frame_index"], top["score"], "flow", score_kind="neg_l2")
         stats = {
             "budget_frames": budget,
             "budget_basis": basis,

@@ -64,7 +64,7 @@ class ImportanceWeightedRetrieval:
             lat.episode_index[keep],
             lat.frame_index[keep],
             logw[keep],
-            "lang",
+            "iwr",
             weight=np.exp(logw[keep]),
             score_kind="log_weight",
         )

@@ -23,7 +23,7 @@ class RandomEpisodes:
         eps = ctx.prior_episodes
         k = resolve_count(ctx.cfg.random_fraction, len(eps), "random_fraction")
         pick = np.sort(np.random.default_rng(ctx.cfg.seed).choice(len(eps), size=k, replace=False))
-        rows = episode_rows(eps.iloc[pick], "lang")
+        rows = episode_rows(eps.iloc[pick], "random")
         stats = {
             "fraction": ctx.cfg.random_fraction,
             "seed": ctx.cfg.seed,
@@ -37,7 +37,7 @@ class AllEpisodes:
     decomposes = False
 
     def select(self, ctx: RetrievalContext) -> Selection:
-        return Selection(episode_rows(ctx.prior_episodes, "lang"), {"features": "none (every episode)"})
+        return Selection(episode_rows(ctx.prior_episodes, "all"), {"features": "none (every episode)"})
 
 
 class LanguageOnly:

@@ -170,7 +170,7 @@ class STRAP:
         keep_sorted = np.flatnonzero(covered)
         keep = order[keep_sorted]
         rows = frame_rows(
-            lat.episode_index[keep], lat.frame_index[keep], score[keep_sorted], "lang", score_kind="neg_dtw"
+            lat.episode_index[keep], lat.frame_index[keep], score[keep_sorted], "strap", score_kind="neg_dtw"
         )
         stats = {
             "budget_frames": int(len(keep)),
