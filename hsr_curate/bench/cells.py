@@ -86,22 +86,24 @@ class Cell:
 
 
 def run_cell(cell: Cell) -> dict:
-    """Train (cached) and evaluate (cached) one cell; returns its ``eval.json`` plus timings."""
+    """Train (cached) and evaluate (cached) one cell; returns its ``eval.json``, timings and which
+    of its steps ran (``train``, ``eval``)."""
     from hsr_curate.config import TrainConfig
     from hsr_curate.sim.eval import evaluate
     from hsr_curate.sim.policy import load_policy
     from hsr_curate.train.two_stage import torch_threads, train
 
     run_dir = Path(cell.run_dir)
-    timing = {"train": 0.0, "eval": 0.0}
+    timing, ran = {"train": 0.0, "eval": 0.0}, []
     with torch_threads(cell.threads):
         t0 = time.perf_counter()
         tcfg = TrainConfig(**cell.train_config)
         # the bench owns run_dir: an unfinished run with the same config resumes, one left by another
         # config (a killed run before a change) is discarded instead of stopping the whole bench
-        CachedStep(run_dir, cell.run_key).run(
+        if CachedStep(run_dir, cell.run_key).run(
             lambda p: train(cell.target_dir, cell.retrieval_dir, tcfg, p, overwrite=True, show_progress=False)
-        )
+        ):
+            ran.append("train")
         timing["train"] = time.perf_counter() - t0
         ev = cell.cached_eval()
         if ev is None:
@@ -116,7 +118,8 @@ def run_cell(cell: Cell) -> dict:
                   "outcomes": r.outcomes}  # fmt: skip
             write_text_atomic(run_dir / "eval.json", json.dumps(ev, indent=1))
             timing["eval"] = time.perf_counter() - t1
-    return {"cell": asdict(cell), "eval": ev, "seconds": timing}
+            ran.append("eval")
+    return {"cell": asdict(cell), "eval": ev, "seconds": timing, "ran": ran}
 
 
 def init_worker(threads: int) -> None:

@@ -1,18 +1,21 @@
-"""``run_bench``: generate → cluster → score → plan → retrieve → (train → eval) per cell.
+"""``run_bench``: generate → cluster+score → plan → retrieve → (train → eval) per cell → report.
 
 Each step's output lives under BENCH_DIR with a ``.NAME.key`` file holding the content hash of its
-inputs and config (:class:`~hsr_curate.bench.cells.CachedStep`); a re-run skips every step whose key
-still matches, so an interrupted run resumes and adding a method, a seed or a target computes only
-what is new. Cells (one trained policy per variant × task × seed, then its rollouts) run on
-``jobs`` worker processes. Every number in ``results.csv`` comes from rollouts of a policy this run
-trained.
+inputs and config (:class:`~hsr_curate.bench.cells.CachedStep`; the key functions below say what
+each step depends on, and a step's key includes the keys of the steps it reads); a re-run skips
+every step whose key still matches, so an interrupted run resumes, adding a method, a seed or a
+target computes only what is new, and a changed setting recomputes only the steps downstream of it
+(``Bench.ran`` lists the steps that ran). Cells (one trained policy per variant × task × seed,
+then its rollouts) run on ``jobs`` worker processes. Every number in ``results.csv`` comes from
+rollouts of a policy this run trained.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -26,6 +29,7 @@ from hsr_curate.bench.variants import ORACLE, Variant, variants
 from hsr_curate.cache import stable_hash
 from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveConfig, ScoreConfig, TrainConfig
 from hsr_curate.console import info
+from hsr_curate.data.manifest import subset_dir
 from hsr_curate.errors import HsrError
 from hsr_curate.fsutil import write_text_atomic
 from hsr_curate.sim.tasks import TaskSpec
@@ -37,9 +41,9 @@ def _log(msg: str) -> None:
 
 @dataclass
 class Timings:
-    """Seconds per stage; cells' train/eval are summed over workers (CPU-seconds of those stages)."""
+    """Seconds per step kind; cells' train/eval are summed over workers (CPU-seconds of those steps)."""
 
-    stages: dict[str, float] = field(default_factory=dict)
+    steps: dict[str, float] = field(default_factory=dict)
 
     @contextmanager
     def timed(self, name: str) -> Iterator[None]:
@@ -50,7 +54,7 @@ class Timings:
             self.add(name, time.perf_counter() - t0)
 
     def add(self, name: str, seconds: float) -> None:
-        self.stages[name] = self.stages.get(name, 0.0) + seconds
+        self.steps[name] = self.steps.get(name, 0.0) + seconds
 
 
 @dataclass
@@ -76,14 +80,68 @@ def _set_threads(n: int) -> None:
         pass
 
 
+#: the kinds of cached step, in the order a run goes through them (``cluster+score`` is one step:
+#: both write the skills dir)
+STEPS = ("generate", "cluster+score", "plan", "retrieve", "train", "eval", "report")
+
+
+@dataclass(frozen=True)
+class StepRun:
+    """One cached step that ran (its key did not match): the kind and its output, relative to BENCH_DIR."""
+
+    kind: str  # one of STEPS
+    output: str
+
+
+# ---- step keys: the content hash of each step's inputs and config (changing one changes the key
+# of that step and of every step downstream of it; see tests/bench/test_bench_steps.py) ------------
+def generation(cfg: BenchConfig) -> dict:
+    """The settings of every generated dataset (prior and targets)."""
+    return {"seed": cfg.data_seed, "image_size": cfg.image_size, "cameras": cfg.cameras}
+
+
+def prior_key(cfg: BenchConfig) -> str:
+    return stable_hash("prior", cfg.prior_episodes_per_task, generation(cfg))
+
+
+def target_key(cfg: BenchConfig, spec: TaskSpec) -> str:
+    return stable_hash("target", spec.name, cfg.target_demos, generation(cfg))
+
+
+def skills_key(prior: str, ccfg: ClusterConfig, scfg: ScoreConfig) -> str:
+    return stable_hash(prior, ccfg.model_dump(mode="json"), scfg.model_dump(mode="json"))
+
+
+def plan_key(skills: str, pcfg: PlanConfig, spec: TaskSpec, plan_tag: str) -> str:
+    return stable_hash(skills, pcfg.model_dump(mode="json"), spec.instruction, plan_tag)
+
+
+def oracle_key(prior: str, spec: TaskSpec) -> str:
+    return stable_hash(prior, "oracle", spec.name)
+
+
+def retrieve_key(
+    prior: str, skills: str, rcfg: RetrieveConfig, plan_text: str, spec: TaskSpec, target_demos: int
+) -> str:
+    return stable_hash(prior, skills, rcfg.model_dump(mode="json"), plan_text, spec.name, target_demos)
+
+
+def train_key(retrieval: str | None, tcfg: TrainConfig, spec: TaskSpec, target_demos: int) -> str:
+    """A cell's checkpoint key; its evaluation's key adds the rollouts (:attr:`Cell.eval_key`)."""
+    return stable_hash(retrieval or "none", tcfg.model_dump(mode="json"), spec.name, target_demos)
+
+
 class Bench:
-    """The steps of one bench run over ``out``; each method reads the artifacts of the ones before."""
+    """The steps of one bench run over ``out``, in order (:data:`STEPS`); each reads the artifacts
+    of the ones before. ``ran`` lists the cached steps that ran, in order (a re-run with nothing
+    changed leaves it empty)."""
 
     def __init__(self, cfg: BenchConfig, out: Path) -> None:
         from hsr_curate.sim.tasks import get_suite
 
         self.cfg, self.out = cfg, out
         self.timings = Timings()
+        self.ran: list[StepRun] = []
         specs = get_suite(cfg.suite)
         if cfg.tasks:
             known = {t.name: t for t in specs}
@@ -96,42 +154,59 @@ class Bench:
         self.specs: list[TaskSpec] = specs
         self.variants: list[Variant] = variants(cfg.methods, cfg.ablations)
         self.train_defaults = TrainConfig(obs=cfg.obs)
+        self.results: pd.DataFrame | None = None
 
-    # ---- data ---------------------------------------------------------------------------------
-    def data(self) -> None:
+    def run(self) -> pd.DataFrame:
+        """Every step in order; returns the results table."""
+        self.generate()
+        if any(v.method not in (None, ORACLE) for v in self.variants):
+            self.cluster_score()
+            self.plan()
+        self.retrieve()
+        cells = self.cells()
+        evals = self.run_cells([c for _, _, c in cells])
+        return self.report(cells, evals)
+
+    def _step(self, kind: str, path: Path, key: str, build: Callable[[Path], object], note: str = "") -> None:
+        """Run ``build(path)`` unless its ``key`` is cached; time it under ``kind`` (timings.json
+        keeps the keys it always had: the report is not timed) and log it in ``ran``."""
+        st = CachedStep(path, key)
+        if note and not st.done:
+            _log(note)
+        with self.timings.timed(kind) if kind != "report" else contextlib.nullcontext():
+            if st.run(build):
+                self.ran.append(StepRun(kind, str(path.relative_to(self.out))))
+
+    # ---- generate -------------------------------------------------------------------------------
+    def generate(self) -> None:
         from hsr_curate.sim.generate import generate
 
-        cfg = self.cfg
-        gen = {"seed": cfg.data_seed, "image_size": cfg.image_size, "cameras": cfg.cameras}
+        cfg, gen = self.cfg, generation(self.cfg)
         if cfg.prior is not None:
             self.prior = Path(cfg.prior)
             self.prior_key = stable_hash(str(self.prior.resolve()))
         elif all(v.method is None for v in self.variants):  # BC alone reads no prior
             self.prior, self.prior_key = self.out / "data" / "prior", "unused"
         else:
-            self.prior = self.out / "data" / "prior"
-            self.prior_key = stable_hash("prior", cfg.prior_episodes_per_task, gen)
-            st = CachedStep(self.prior, self.prior_key)
-            if not st.done:
-                _log(f"generating the prior ({cfg.prior_episodes_per_task} episodes per task)")
-            with self.timings.timed("generate"):
-                st.run(
-                    lambda p: generate("prior", p, cfg.prior_episodes_per_task, **gen, workers=cfg.workers)
-                )
+            self.prior, self.prior_key = self.out / "data" / "prior", prior_key(cfg)
+            self._step(
+                "generate", self.prior, self.prior_key,
+                lambda p: generate("prior", p, cfg.prior_episodes_per_task, **gen, workers=cfg.workers),
+                note=f"generating the prior ({cfg.prior_episodes_per_task} episodes per task)",
+            )  # fmt: skip
         self.targets: dict[str, Path] = {}
         for spec in self.specs:
             tdir = self.out / "data" / "targets" / f"{spec.name}-{cfg.target_demos}"
-            st = CachedStep(tdir, stable_hash("target", spec.name, cfg.target_demos, gen))
-            with self.timings.timed("generate"):
-                st.run(
-                    lambda p, n=spec.name: generate(
-                        cfg.suite, p, cfg.target_demos, **gen, tasks=[n], progress=False
-                    )
-                )
+            self._step(
+                "generate", tdir, target_key(cfg, spec),
+                lambda p, n=spec.name: generate(
+                    cfg.suite, p, cfg.target_demos, **gen, tasks=[n], progress=False
+                ),
+            )  # fmt: skip
             self.targets[spec.name] = tdir
 
-    # ---- skills: cluster + score ----------------------------------------------------------------
-    def skills(self) -> None:
+    # ---- cluster + score (one step: both write the same skills dir) -------------------------------
+    def cluster_score(self) -> None:
         from hsr_curate.skills.confidence import run_score
         from hsr_curate.skills.stage import run_cluster
 
@@ -139,9 +214,7 @@ class Bench:
         ccfg = ClusterConfig()
         scfg = ScoreConfig(obs=cfg.obs, **({"steps": cfg.score_steps} if cfg.score_steps else {}))
         self.skills_dir = self.out / "skills"
-        self.skills_key = stable_hash(
-            self.prior_key, ccfg.model_dump(mode="json"), scfg.model_dump(mode="json")
-        )
+        self.skills_key = skills_key(self.prior_key, ccfg, scfg)
 
         def build(p: Path) -> None:
             _log("clustering the prior's instructions into skills")
@@ -149,11 +222,10 @@ class Bench:
             _log(f"scoring skill confidence C(s) ({scfg.steps} steps, {scfg.obs} policy)")
             run_score(self.prior, p, scfg, show_progress=False)
 
-        with self.timings.timed("cluster+score"):
-            CachedStep(self.skills_dir, self.skills_key).run(build)
+        self._step("cluster+score", self.skills_dir, self.skills_key, build)
 
-    # ---- plans ----------------------------------------------------------------------------------
-    def plans(self) -> None:
+    # ---- plan -----------------------------------------------------------------------------------
+    def plan(self) -> None:
         from hsr_curate.plan.stage import plan_instruction, write_plan
         from hsr_curate.skills.skillset import SkillSet
 
@@ -175,13 +247,11 @@ class Bench:
                         plan_instruction(spec.instruction, pcfg, skillset=skillset, human_plan=human), p
                     )
 
-                key = stable_hash(self.skills_key, pcfg.model_dump(mode="json"), spec.instruction, v.plan_tag)
-                with self.timings.timed("plan"):
-                    CachedStep(path, key).run(make)
+                self._step("plan", path, plan_key(self.skills_key, pcfg, spec, v.plan_tag), make)
                 self.plan_files[(v.plan_tag, spec.name)] = path
 
     # ---- retrieve ---------------------------------------------------------------------------------
-    def retrievals(self) -> None:
+    def retrieve(self) -> None:
         from hsr_curate.retrieve.pipeline import retrieve
 
         cfg = self.cfg
@@ -192,26 +262,24 @@ class Bench:
             for spec in self.specs:
                 rdir = self.out / "retrieved" / v.name / spec.name
                 if v.method == ORACLE:
-                    key = stable_hash(self.prior_key, "oracle", spec.name)
-                    with self.timings.timed("retrieve"):
-                        CachedStep(rdir, key).run(lambda p, spec=spec: write_oracle(self.prior, spec, p))
+                    key = oracle_key(self.prior_key, spec)
+                    self._step("retrieve", rdir, key, lambda p, spec=spec: write_oracle(self.prior, spec, p))
                 else:
                     plan_path = self.plan_files[(v.plan_tag, spec.name)]
                     rcfg = RetrieveConfig(method=v.method, seed=cfg.data_seed, no_copy=True, **v.retrieve)
-                    key = stable_hash(self.prior_key, self.skills_key, rcfg.model_dump(mode="json"),
-                                      plan_path.read_text(), spec.name, cfg.target_demos)  # fmt: skip
-                    st = CachedStep(rdir, key)
-                    if not st.done:
-                        _log(f"retrieve  {v.name:<20} {spec.name}")
-                    with self.timings.timed("retrieve"):
-                        st.run(
-                            lambda p, rcfg=rcfg, pp=plan_path, n=spec.name: retrieve(
-                                self.prior, self.targets[n], p, cfg=rcfg, plan=pp
-                            )
-                        )
+                    key = retrieve_key(
+                        self.prior_key, self.skills_key, rcfg, plan_path.read_text(), spec, cfg.target_demos
+                    )
+                    self._step(
+                        "retrieve", rdir, key,
+                        lambda p, rcfg=rcfg, pp=plan_path, n=spec.name: retrieve(
+                            self.prior, self.targets[n], p, cfg=rcfg, plan=pp
+                        ),
+                        note=f"retrieve  {v.name:<20} {spec.name}",
+                    )  # fmt: skip
                 self.retrieved[(v.name, spec.name)] = _describe_retrieval(rdir, key, v.train_mode)
 
-    # ---- cells ------------------------------------------------------------------------------------
+    # ---- cells: train + eval ------------------------------------------------------------------------
     def cells(self) -> list[tuple[Variant, TaskSpec, Cell]]:
         cfg = self.cfg
         out = []
@@ -226,12 +294,11 @@ class Bench:
                         encoder=cfg.encoder, threads=cfg.cell_threads, **overrides,
                     )  # fmt: skip
                     run_dir = self.out / "runs" / v.name / spec.name / f"seed{seed}"
-                    run_key = stable_hash(r.key if r else "none", tcfg.model_dump(mode="json"), spec.name,
-                                          cfg.target_demos)  # fmt: skip
                     cell = Cell(
                         variant=v.name, task=spec.name, seed=seed, suite=cfg.suite,
                         target_dir=str(self.targets[spec.name]), retrieval_dir=str(r.path) if r else None,
-                        run_dir=str(run_dir), train_config=tcfg.model_dump(mode="json"), run_key=run_key,
+                        run_dir=str(run_dir), train_config=tcfg.model_dump(mode="json"),
+                        run_key=train_key(r.key if r else None, tcfg, spec, cfg.target_demos),
                         episodes=cfg.episodes, image_size=cfg.image_size, num_envs=cfg.num_envs,
                         threads=cfg.cell_threads,
                     )  # fmt: skip
@@ -256,6 +323,8 @@ class Bench:
                 done[c["run_dir"]] = res["eval"]
                 for k, s in res["seconds"].items():
                     self.timings.add(k, s)
+                rel = str(Path(c["run_dir"]).relative_to(self.out))
+                self.ran += [StepRun(kind, rel) for kind in res["ran"]]
                 bar.update(task, advance=1, status=f"{c['variant']} {c['task']} s{c['seed']}: "
                                                    f"{100 * res['eval']['success_rate']:.0f}%")  # fmt: skip
 
@@ -278,69 +347,32 @@ class Bench:
         self.timings.add("cells (wall)", time.perf_counter() - t0)
         return done
 
-
-def _describe_retrieval(rdir: Path, key: str, train_mode: str) -> Retrieval:
-    """``retrieved_frames``: frames of the final stage (D_rerank, or the one set of a single-stage
-    method); ``pretrain_frames``: D_lang's frames when the variant pretrains on it (two-stage)."""
-    summary = json.loads((rdir / "retrieval.json").read_text())
-    stages = summary["stages"]
-    pretrain = int(stages["lang"]["frames"]) if train_mode == "two-stage" and "lang" in stages else 0
-    return Retrieval(rdir, key, int(stages[summary["final_stage"]]["frames"]), pretrain)
-
-
-def write_oracle(prior: Path, spec: TaskSpec, out: Path) -> None:
-    """The ``oracle`` reference's retrieval dir (ground-truth segments from ``meta/hsr_sim.json``)."""
-    from hsr_curate.bench.oracle import oracle_segments
-    from hsr_curate.console import dumps
-    from hsr_curate.data import open_dataset
-    from hsr_curate.data.manifest import write_manifest
-    from hsr_curate.fsutil import atomic_dir
-
-    src = open_dataset(prior)
-    rows, used = oracle_segments(prior, spec)
-    frames = int((rows["to_frame"] - rows["from_frame"]).sum())
-    rows = rows.assign(stage="lang", source=src.repo_id, source_revision=src.revision,
-                       subtask=[spec.subtasks[j].instruction for j in rows["subtask"]])  # fmt: skip
-    summary = {
-        "schema_version": 1,
-        "method": ORACLE,
-        "ground_truth": "meta/hsr_sim.json subtask boundaries (an oracle input; no method reads it)",
-        "prior": {"root": str(src.root), "repo_id": src.repo_id, "revision": src.revision},
-        "target": {"task": spec.instruction},
-        "stages": {
-            "lang": {
-                "frames": frames,
-                "segments": len(rows),
-                "episodes": int(rows["episode_index"].nunique()),
-            }
-        },
-        "final_stage": "lang",
-        "match": used,
-    }
-    with atomic_dir(out) as tmp:
-        write_manifest(tmp, rows, {k: summary[k] for k in ("method", "prior", "target", "final_stage")})
-        (tmp / "retrieval.json").write_text(dumps(summary))
+    # ---- report -----------------------------------------------------------------------------------
+    def report(self, cells: list[tuple[Variant, TaskSpec, Cell]], evals: dict[str, dict]) -> pd.DataFrame:
+        """results.csv / results.md / results.png, rewritten only when the table changed."""
+        df = results_table(self.cfg, cells, evals, self.retrieved)
+        csv = df.to_csv(index=False)
+        self._step(
+            "report",
+            self.out / "results.csv",
+            stable_hash("report", csv),
+            lambda _p: write_results(df, self.out),
+        )
+        self.results = df
+        return df
 
 
-def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
-    """Run the experiment into ``out`` and return the results table (also written to disk)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out / "bench_config.json", cfg.model_dump_json(indent=2))
-    _set_threads(cfg.threads)
-    t_start = time.perf_counter()
-    b = Bench(cfg, out)
-    b.data()
-    if any(v.method not in (None, ORACLE) for v in b.variants):
-        b.skills()
-        b.plans()
-    b.retrievals()
-    cells = b.cells()
-    evals = b.run_cells([c for _, _, c in cells])
+def results_table(
+    cfg: BenchConfig,
+    cells: list[tuple[Variant, TaskSpec, Cell]],
+    evals: dict[str, dict],
+    retrieved: dict[tuple[str, str], Retrieval],
+) -> pd.DataFrame:
+    """One row per cell: the columns of ``results.csv``."""
     rows = []
     for v, spec, c in cells:
         ev = evals[c.run_dir]
-        r = b.retrieved.get((v.name, spec.name))
+        r = retrieved.get((v.name, spec.name))
         tc = TrainConfig(**c.train_config)
         rows.append(
             {
@@ -357,13 +389,73 @@ def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
                 "oracle_input": v.oracle_input,
             }
         )
-    df = pd.DataFrame(rows)
-    write_results(df, out)
+    return pd.DataFrame(rows)
+
+
+def _describe_retrieval(rdir: Path, key: str, train_mode: str) -> Retrieval:
+    """``retrieved_frames``: frames of the final retrieval set (D_rerank, or the one set of a
+    single-set method); ``pretrain_frames``: D_lang's frames (the set in ``d_lang/``, what
+    ``train`` pretrains on) when the variant pretrains (two-stage)."""
+    summary = json.loads((rdir / "retrieval.json").read_text())
+    sets = summary["stages"]
+    d_lang = [int(st["frames"]) for name, st in sets.items() if subset_dir(name) == "d_lang"]
+    pretrain = d_lang[0] if train_mode == "two-stage" and d_lang else 0
+    return Retrieval(rdir, key, int(sets[summary["final_stage"]]["frames"]), pretrain)
+
+
+def write_oracle(prior: Path, spec: TaskSpec, out: Path) -> None:
+    """The ``oracle`` reference's retrieval dir (ground-truth segments from ``meta/hsr_sim.json``)."""
+    from hsr_curate.bench.oracle import oracle_segments
+    from hsr_curate.console import dumps
+    from hsr_curate.data import open_dataset
+    from hsr_curate.data.manifest import write_manifest
+    from hsr_curate.fsutil import atomic_dir
+
+    src = open_dataset(prior)
+    rows, used = oracle_segments(prior, spec)
+    frames = int((rows["to_frame"] - rows["from_frame"]).sum())
+    rows = rows.assign(stage=ORACLE, source=src.repo_id, source_revision=src.revision,
+                       subtask=[spec.subtasks[j].instruction for j in rows["subtask"]])  # fmt: skip
+    summary = {
+        "schema_version": 1,
+        "method": ORACLE,
+        "ground_truth": "meta/hsr_sim.json subtask boundaries (an oracle input; no method reads it)",
+        "prior": {"root": str(src.root), "repo_id": src.repo_id, "revision": src.revision},
+        "target": {"task": spec.instruction},
+        "stages": {
+            ORACLE: {
+                "frames": frames,
+                "segments": len(rows),
+                "episodes": int(rows["episode_index"].nunique()),
+            }
+        },
+        "final_stage": ORACLE,
+        "match": used,
+    }
+    with atomic_dir(out) as tmp:
+        write_manifest(tmp, rows, {k: summary[k] for k in ("method", "prior", "target", "final_stage")})
+        (tmp / "retrieval.json").write_text(dumps(summary))
+
+
+def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
+    """Run the experiment into ``out`` and return the results table (also written to disk)."""
+    return run_steps(cfg, out).results
+
+
+def run_steps(cfg: BenchConfig, out: str | Path) -> Bench:
+    """:func:`run_bench`, returning the :class:`Bench` (its ``results``, ``ran``, ``timings``)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "bench_config.json", cfg.model_dump_json(indent=2))
+    _set_threads(cfg.threads)
+    t_start = time.perf_counter()
+    b = Bench(cfg, out)
+    b.run()
     b.timings.add("total (wall)", time.perf_counter() - t_start)
     write_text_atomic(
-        out / "timings.json", json.dumps({k: round(s, 1) for k, s in b.timings.stages.items()}, indent=2)
+        out / "timings.json", json.dumps({k: round(s, 1) for k, s in b.timings.steps.items()}, indent=2)
     )
-    return df
+    return b
 
 
 def write_results(df: pd.DataFrame, out: Path) -> dict[str, Path]:
