@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from hsr_curate.bench.variants import ORACLE
 from hsr_curate.errors import DataError
 from hsr_curate.sim.generate import read_sim_meta
 from hsr_curate.sim.tasks import Subtask, TaskSpec
@@ -62,3 +63,36 @@ def oracle_segments(prior_root: str | Path, target: TaskSpec) -> tuple[pd.DataFr
         ["episode_index", "from_frame"]
     )
     return df.reset_index(drop=True).astype({c: np.int64 for c in df.columns}), used
+
+
+def write_oracle(prior: Path, spec: TaskSpec, out: Path) -> None:
+    """The ``oracle`` reference's retrieval dir (ground-truth segments from ``meta/hsr_sim.json``)."""
+    from hsr_curate.console import dumps
+    from hsr_curate.data import open_dataset
+    from hsr_curate.data.manifest import write_manifest
+    from hsr_curate.fsutil import atomic_dir
+
+    src = open_dataset(prior)
+    rows, used = oracle_segments(prior, spec)
+    frames = int((rows["to_frame"] - rows["from_frame"]).sum())
+    rows = rows.assign(stage=ORACLE, source=src.repo_id, source_revision=src.revision,
+                       subtask=[spec.subtasks[j].instruction for j in rows["subtask"]])  # fmt: skip
+    summary = {
+        "schema_version": 1,
+        "method": ORACLE,
+        "ground_truth": "meta/hsr_sim.json subtask boundaries (an oracle input; no method reads it)",
+        "prior": {"root": str(src.root), "repo_id": src.repo_id, "revision": src.revision},
+        "target": {"task": spec.instruction},
+        "stages": {
+            ORACLE: {
+                "frames": frames,
+                "segments": len(rows),
+                "episodes": int(rows["episode_index"].nunique()),
+            }
+        },
+        "final_stage": ORACLE,
+        "match": used,
+    }
+    with atomic_dir(out) as tmp:
+        write_manifest(tmp, rows, {k: summary[k] for k in ("method", "prior", "target", "final_stage")})
+        (tmp / "retrieval.json").write_text(dumps(summary))

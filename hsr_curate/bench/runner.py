@@ -1,7 +1,7 @@
 """``run_bench``: generate → cluster+score → plan → retrieve → (train → eval) per cell → report.
 
 Each step's output lives under BENCH_DIR with a ``.NAME.key`` file holding the content hash of its
-inputs and config (:class:`~hsr_curate.bench.cells.CachedStep`; the key functions below say what
+inputs and config (:class:`~hsr_curate.bench.cells.CachedStep`; :mod:`hsr_curate.bench.keys` says what
 each step depends on, and a step's key includes the keys of the steps it reads); a re-run skips
 every step whose key still matches, so an interrupted run resumes, adding a method, a seed or a
 target computes only what is new, and a changed setting recomputes only the steps downstream of it
@@ -25,6 +25,17 @@ from pathlib import Path
 import pandas as pd
 
 from hsr_curate.bench.cells import CachedStep, Cell, init_worker, run_cell
+from hsr_curate.bench.keys import (
+    generation,
+    oracle_key,
+    plan_key,
+    prior_key,
+    retrieve_key,
+    skills_key,
+    target_key,
+    train_key,
+)
+from hsr_curate.bench.oracle import write_oracle
 from hsr_curate.bench.variants import ORACLE, Variant, variants
 from hsr_curate.cache import stable_hash
 from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveConfig, ScoreConfig, TrainConfig
@@ -91,44 +102,6 @@ class StepRun:
 
     kind: str  # one of STEPS
     output: str
-
-
-# ---- step keys: the content hash of each step's inputs and config (changing one changes the key
-# of that step and of every step downstream of it; see tests/bench/test_bench_steps.py) ------------
-def generation(cfg: BenchConfig) -> dict:
-    """The settings of every generated dataset (prior and targets)."""
-    return {"seed": cfg.data_seed, "image_size": cfg.image_size, "cameras": cfg.cameras}
-
-
-def prior_key(cfg: BenchConfig) -> str:
-    return stable_hash("prior", cfg.prior_episodes_per_task, generation(cfg))
-
-
-def target_key(cfg: BenchConfig, spec: TaskSpec) -> str:
-    return stable_hash("target", spec.name, cfg.target_demos, generation(cfg))
-
-
-def skills_key(prior: str, ccfg: ClusterConfig, scfg: ScoreConfig) -> str:
-    return stable_hash(prior, ccfg.model_dump(mode="json"), scfg.model_dump(mode="json"))
-
-
-def plan_key(skills: str, pcfg: PlanConfig, spec: TaskSpec, plan_tag: str) -> str:
-    return stable_hash(skills, pcfg.model_dump(mode="json"), spec.instruction, plan_tag)
-
-
-def oracle_key(prior: str, spec: TaskSpec) -> str:
-    return stable_hash(prior, "oracle", spec.name)
-
-
-def retrieve_key(
-    prior: str, skills: str, rcfg: RetrieveConfig, plan_text: str, spec: TaskSpec, target_demos: int
-) -> str:
-    return stable_hash(prior, skills, rcfg.model_dump(mode="json"), plan_text, spec.name, target_demos)
-
-
-def train_key(retrieval: str | None, tcfg: TrainConfig, spec: TaskSpec, target_demos: int) -> str:
-    """A cell's checkpoint key; its evaluation's key adds the rollouts (:attr:`Cell.eval_key`)."""
-    return stable_hash(retrieval or "none", tcfg.model_dump(mode="json"), spec.name, target_demos)
 
 
 class Bench:
@@ -401,40 +374,6 @@ def _describe_retrieval(rdir: Path, key: str, train_mode: str) -> Retrieval:
     d_lang = [int(st["frames"]) for name, st in sets.items() if subset_dir(name) == "d_lang"]
     pretrain = d_lang[0] if train_mode == "two-stage" and d_lang else 0
     return Retrieval(rdir, key, int(sets[summary["final_stage"]]["frames"]), pretrain)
-
-
-def write_oracle(prior: Path, spec: TaskSpec, out: Path) -> None:
-    """The ``oracle`` reference's retrieval dir (ground-truth segments from ``meta/hsr_sim.json``)."""
-    from hsr_curate.bench.oracle import oracle_segments
-    from hsr_curate.console import dumps
-    from hsr_curate.data import open_dataset
-    from hsr_curate.data.manifest import write_manifest
-    from hsr_curate.fsutil import atomic_dir
-
-    src = open_dataset(prior)
-    rows, used = oracle_segments(prior, spec)
-    frames = int((rows["to_frame"] - rows["from_frame"]).sum())
-    rows = rows.assign(stage=ORACLE, source=src.repo_id, source_revision=src.revision,
-                       subtask=[spec.subtasks[j].instruction for j in rows["subtask"]])  # fmt: skip
-    summary = {
-        "schema_version": 1,
-        "method": ORACLE,
-        "ground_truth": "meta/hsr_sim.json subtask boundaries (an oracle input; no method reads it)",
-        "prior": {"root": str(src.root), "repo_id": src.repo_id, "revision": src.revision},
-        "target": {"task": spec.instruction},
-        "stages": {
-            ORACLE: {
-                "frames": frames,
-                "segments": len(rows),
-                "episodes": int(rows["episode_index"].nunique()),
-            }
-        },
-        "final_stage": ORACLE,
-        "match": used,
-    }
-    with atomic_dir(out) as tmp:
-        write_manifest(tmp, rows, {k: summary[k] for k in ("method", "prior", "target", "final_stage")})
-        (tmp / "retrieval.json").write_text(dumps(summary))
 
 
 def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:

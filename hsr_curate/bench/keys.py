@@ -1,0 +1,48 @@
+"""The bench's step keys: the content hash of each step's explicit inputs and config.
+
+A step's key includes the keys of the steps it reads, so changing an input changes the key of its
+step and of every step downstream of it, and nothing else (``tests/bench/test_bench_steps.py``).
+These are the expressions the bench has always hashed: changing one recomputes every bench dir.
+"""
+
+from __future__ import annotations
+
+from hsr_curate.cache import stable_hash
+from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveConfig, ScoreConfig, TrainConfig
+from hsr_curate.sim.tasks import TaskSpec
+
+
+def generation(cfg: BenchConfig) -> dict:
+    """The settings of every generated dataset (prior and targets)."""
+    return {"seed": cfg.data_seed, "image_size": cfg.image_size, "cameras": cfg.cameras}
+
+
+def prior_key(cfg: BenchConfig) -> str:
+    return stable_hash("prior", cfg.prior_episodes_per_task, generation(cfg))
+
+
+def target_key(cfg: BenchConfig, spec: TaskSpec) -> str:
+    return stable_hash("target", spec.name, cfg.target_demos, generation(cfg))
+
+
+def skills_key(prior: str, ccfg: ClusterConfig, scfg: ScoreConfig) -> str:
+    return stable_hash(prior, ccfg.model_dump(mode="json"), scfg.model_dump(mode="json"))
+
+
+def plan_key(skills: str, pcfg: PlanConfig, spec: TaskSpec, plan_tag: str) -> str:
+    return stable_hash(skills, pcfg.model_dump(mode="json"), spec.instruction, plan_tag)
+
+
+def oracle_key(prior: str, spec: TaskSpec) -> str:
+    return stable_hash(prior, "oracle", spec.name)
+
+
+def retrieve_key(
+    prior: str, skills: str, rcfg: RetrieveConfig, plan_text: str, spec: TaskSpec, target_demos: int
+) -> str:
+    return stable_hash(prior, skills, rcfg.model_dump(mode="json"), plan_text, spec.name, target_demos)
+
+
+def train_key(retrieval: str | None, tcfg: TrainConfig, spec: TaskSpec, target_demos: int) -> str:
+    """A cell's checkpoint key; its evaluation's key adds the rollouts (:attr:`Cell.eval_key`)."""
+    return stable_hash(retrieval or "none", tcfg.model_dump(mode="json"), spec.name, target_demos)
