@@ -1,4 +1,5 @@
 import numpy as np
+import pandas as pd
 import pytest
 
 from hsr_curate.errors import HsrError
@@ -55,3 +56,16 @@ def test_finish_rows_refuses_a_score_without_its_kind():
         np.array([0, 0, 1]), np.array([0, 1, 4]), np.array([0.5, 0.7, 0.1]), "lang", score_kind="neg_l2"
     )
     assert finish_rows(rows, ctx, [])["score_kind"].tolist() == ["neg_l2", "neg_l2"]
+
+
+def test_retrieval_sets_are_ordered_and_each_has_a_subset_dir():
+    from hsr_curate.data.manifest import subset_dir
+    from hsr_curate.retrieve.base import Selection
+
+    assert Selection(pd.DataFrame({"stage": ["rerank", "lang", "lang"]})).retrieval_sets == ["lang", "rerank"]
+    assert Selection(pd.DataFrame({"stage": ["iwr"]})).retrieval_sets == ["iwr"]
+    # a single set goes where train reads a single-set method's data, as `lang` always did
+    assert {subset_dir(s) for s in ("lang", "br", "iwr", "strap", "flow", "random", "all")} == {"d_lang"}
+    assert subset_dir("rerank") == "d_rerank" and subset_dir("nonsense") is None
+    with pytest.raises(ValueError, match="RETRIEVAL_SETS"):
+        _ = Selection(pd.DataFrame({"stage": ["typo"]})).retrieval_sets
