@@ -55,7 +55,8 @@ def _timed(fn):
 
 def behaviour(src, cfg, store: Path) -> tuple[float, float, float]:
     """(fit s, encode s, re-encode s) of the behaviour VAE."""
-    from hsr_curate.retrieve.behavior import VAEParams, get_encoder
+    from hsr_curate.latent.behavior import VAEParams
+    from hsr_curate.retrieve.behavior import get_encoder
     from hsr_curate.scale.jobs import PriorShards
 
     enc, fit = _timed(lambda: get_encoder(src, VAEParams.from_config(cfg)))
@@ -66,7 +67,7 @@ def behaviour(src, cfg, store: Path) -> tuple[float, float, float]:
 
 def frames(src, cfg, store: Path, kind: str) -> tuple[float, float, float]:
     """(fit s, encode s, re-encode s) of the flow or image VAE (as ``retrieve`` computes them)."""
-    from hsr_curate.retrieve.vision import FrameFeatures, ImageVAEParams
+    from hsr_curate.latent.vision import FrameFeatures, ImageVAEParams
     from hsr_curate.retrieve.vision_features import get_image_encoder
     from hsr_curate.scale.cameras import camera_spec
     from hsr_curate.scale.engine import LocalEngine

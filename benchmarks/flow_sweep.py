@@ -41,7 +41,7 @@ def grey_frames(src):
 def pooled_flow(ep, grey, flow, horizon=8, grid=16) -> np.ndarray:
     import cv2
 
-    from hsr_curate.retrieve.vision import future_rows
+    from hsr_curate.latent.vision import future_rows
 
     rows = np.arange(len(ep))
     out = np.zeros((len(ep), 2 * grid * grid), np.float32)
@@ -80,8 +80,8 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=Path("runs/baseline_quality"))
     args = ap.parse_args()
     from hsr_curate.data import open_dataset
+    from hsr_curate.latent.behavior import nearest_target_score
     from hsr_curate.report.ground_truth import load_ground_truth
-    from hsr_curate.retrieve.behavior import nearest_target_score
 
     prior, target = open_dataset(args.data / "prior"), open_dataset(args.data / "targets")
     pe, pg = grey_frames(prior)

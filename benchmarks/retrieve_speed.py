@@ -181,7 +181,7 @@ def build_prior(root: Path, n_frames: int, seed: int = 0, file_frames: int = 1_0
 
 def target_latents_like(src, enc, rng, n_demo: int = 5):
     """Five 'target demos': prior-like episodes of three tasks, perturbed (the target is not in the prior)."""
-    from hsr_curate.retrieve.behavior import behavior_features
+    from hsr_curate.latent.behavior import behavior_features
 
     eps = rng.choice(src.num_episodes, n_demo, replace=False).tolist()
     d = src.read_lowdim(("state", "action"), episodes=eps)
@@ -202,7 +202,8 @@ def peak_rss_mib() -> float:
 def rss_child(root: str, enc_dir: str) -> None:
     """Streamed full pass: encode + score every frame; prints peak RSS (MiB)."""
     from hsr_curate.data import open_dataset
-    from hsr_curate.retrieve.behavior import BehaviorEncoder, score_source
+    from hsr_curate.latent.behavior import BehaviorEncoder
+    from hsr_curate.retrieve.behavior import score_source
 
     src = open_dataset(root)
     enc = BehaviorEncoder.load(Path(enc_dir))
@@ -296,12 +297,8 @@ def main() -> None:
     from hsr_curate.data import open_dataset
     from hsr_curate.data.manifest import write_manifest
     from hsr_curate.data.writer import write_segments
-    from hsr_curate.retrieve.behavior import (
-        VAEParams,
-        encode_source,
-        get_encoder,
-        nearest_target_score,
-    )
+    from hsr_curate.latent.behavior import VAEParams, nearest_target_score
+    from hsr_curate.retrieve.behavior import encode_source, get_encoder
     from hsr_curate.retrieve.frames import frame_rows, keep_count, top_k
     from hsr_curate.retrieve.language import language_stage
     from hsr_curate.text import get_embedder

@@ -38,7 +38,8 @@ TOP_K = 100_000
 
 def _encoder(root: Path):
     from hsr_curate.data import open_dataset
-    from hsr_curate.retrieve.behavior import VAEParams, get_encoder
+    from hsr_curate.latent.behavior import VAEParams
+    from hsr_curate.retrieve.behavior import get_encoder
 
     return get_encoder(open_dataset(root), VAEParams(epochs=1, max_train_frames=200_000))
 

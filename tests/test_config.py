@@ -96,9 +96,9 @@ def test_bench_verb_applies_preset_then_yaml_then_flags(tmp_path: Path, monkeypa
 
 
 def test_each_default_lives_once():
-    from hsr_curate.retrieve.behavior import VAEParams
+    from hsr_curate.latent.behavior import VAEParams
+    from hsr_curate.latent.vision import FrameFeatures, ImageVAEParams
     from hsr_curate.retrieve.language import language_stage
-    from hsr_curate.retrieve.vision import FrameFeatures, ImageVAEParams
 
     r = C.RetrieveConfig()
     assert VAEParams() == VAEParams.from_config(r)

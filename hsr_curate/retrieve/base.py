@@ -127,7 +127,7 @@ class RetrievalContext:
     @cached_property
     def engine(self):
         """Where shard jobs run (``--engine``); every result is identical across engines."""
-        from hsr_curate.scale.options import engine_from
+        from hsr_curate.scale.engine import engine_from
 
         return engine_from(self.cfg.engine)
 
@@ -146,7 +146,7 @@ class RetrievalContext:
 
     @cached_property
     def target_latents(self) -> np.ndarray:
-        from hsr_curate.retrieve.behavior import behavior_features
+        from hsr_curate.latent.behavior import behavior_features
 
         return self.encoder.transform(behavior_features(self.demos.state, self.demos.action))
 

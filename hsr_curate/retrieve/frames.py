@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from hsr_curate.errors import HsrError
+from hsr_curate.latent.topk import stable_top
 
 
 def resolve_count(amount: float, n: int, what: str = "--top-episodes") -> int:
@@ -29,15 +30,6 @@ def keep_count(fraction: float, n: int, what: str = "--keep-frames") -> int:
     if k <= 0:
         raise HsrError(f"{what}: {fraction} of {n} frames keeps zero frames; raise {what}")
     return min(k, n)
-
-
-def stable_top(score: np.ndarray, index: np.ndarray, k: int) -> np.ndarray:
-    """Positions of the ``k`` best rows: highest score first, ties by lowest ``index``.
-
-    A total order, so per-shard top-k followed by this merge equals one global top-k exactly
-    (what the sharded engines rely on).
-    """
-    return np.lexsort((index, -np.asarray(score)))[:k]
 
 
 def top_k(scores: np.ndarray, k: int) -> np.ndarray:

@@ -21,7 +21,8 @@ from hsr_curate.console import info
 from hsr_curate.data import Source
 from hsr_curate.errors import DataError
 from hsr_curate.fsutil import atomic_dir
-from hsr_curate.retrieve.vision import FrameFeatures, ImageEncoder, ImageVAEParams
+from hsr_curate.latent.vae import fit_with_progress
+from hsr_curate.latent.vision import FrameFeatures, ImageEncoder, ImageVAEParams
 from hsr_curate.scale.cameras import CameraSpec, camera_spec
 from hsr_curate.scale.engine import LocalEngine
 from hsr_curate.scale.image_jobs import FrameFeatureJob, FrameLatentJob
@@ -86,7 +87,7 @@ def _fit(
         FrameFeatureJob(camera, feats, keep, params.seed), shards, desc=f"{feats.kind} features"
     )
     x = np.concatenate([p[3] for p in parts]) if parts else np.zeros((0, feats.dim), np.float32)
-    enc = ImageEncoder(params).fit(x)
+    enc = fit_with_progress(ImageEncoder(params), x)
     if keep >= 1 and store is not None:  # every frame featurised already: encode and store it now
         job = FrameLatentJob(enc.to_bytes(), camera, feats, str(store))
         st = ShardStore(store)

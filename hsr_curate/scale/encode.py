@@ -6,8 +6,8 @@ import time
 from pathlib import Path
 
 from hsr_curate.config import EngineConfig
+from hsr_curate.scale.engine import engine_from
 from hsr_curate.scale.jobs import PriorShards, default_store
-from hsr_curate.scale.options import engine_from
 from hsr_curate.scale.store import ShardStore
 
 

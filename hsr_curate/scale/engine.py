@@ -14,10 +14,13 @@ import os
 import pickle
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from hsr_curate.console import info, progress
 from hsr_curate.errors import ConfigError, HsrError
+
+if TYPE_CHECKING:
+    from hsr_curate.config import EngineConfig
 
 ENGINES = ("local", "ray")
 #: environment the workers inherit (thread policy, offline mode, the shared cache)
@@ -184,3 +187,8 @@ def get_engine(name: str = "local", workers: int | None = None, address: str | N
     if name == "ray":
         return RayEngine(workers=workers, address=address)
     raise ConfigError(f"--engine: unknown engine '{name}' (choose from {', '.join(ENGINES)})")
+
+
+def engine_from(cfg: EngineConfig) -> Engine:
+    """The engine an ``EngineConfig`` names (``--engine`` and friends after config resolution)."""
+    return get_engine(cfg.name, workers=cfg.workers, address=cfg.address)

@@ -2,7 +2,7 @@
 
 The image counterpart of :class:`~hsr_curate.scale.jobs.LatentJob`: a worker reads its shard's
 rows, decodes one camera (:mod:`hsr_curate.scale.cameras`), turns frames into features
-(optical flow or appearance, :class:`~hsr_curate.retrieve.vision.FrameFeatures`) and encodes them
+(optical flow or appearance, :class:`~hsr_curate.latent.vision.FrameFeatures`) and encodes them
 with the frame VAE. Latents go to the same content-keyed :class:`~hsr_curate.scale.store.ShardStore`
 (the key covers the shard's data, the camera's video files, the features and the encoder), so a
 re-run or another method reuses them, and both engines give identical results.
@@ -23,7 +23,7 @@ from hsr_curate.scale.shards import FrameShard
 
 @lru_cache(maxsize=4)
 def _image_encoder(blob: bytes):
-    from hsr_curate.retrieve.vision import ImageEncoder
+    from hsr_curate.latent.vision import ImageEncoder
 
     return ImageEncoder.from_bytes(blob)
 

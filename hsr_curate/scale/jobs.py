@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from hsr_curate.cache import cache_root, stable_hash
-from hsr_curate.retrieve.frames import stable_top
+from hsr_curate.latent.behavior import BehaviorEncoder, Latents, behavior_features, nearest_target_score
+from hsr_curate.latent.topk import stable_top
 from hsr_curate.scale.engine import Engine, LocalEngine
 from hsr_curate.scale.shards import FrameShard, column_numpy, plan_shards, read_shard, source_urls
 from hsr_curate.scale.store import ShardStore, latents_table, read_latents
@@ -27,8 +28,6 @@ INDEX_COLS = ("index", "episode_index", "frame_index")
 
 @lru_cache(maxsize=4)
 def _encoder(blob: bytes):
-    from hsr_curate.retrieve.behavior import BehaviorEncoder
-
     return BehaviorEncoder.from_bytes(blob)
 
 
@@ -92,8 +91,6 @@ class LatentJob(StoredLatents):
         return _encoder(self.encoder).params.latent
 
     def encode(self, shard: FrameShard) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        from hsr_curate.retrieve.behavior import behavior_features
-
         t = read_shard(shard, [*INDEX_COLS, *dict.fromkeys((*self.state_cols, *self.action_cols))])
         x = behavior_features(column_numpy(t, self.state_cols), column_numpy(t, self.action_cols))
         z = _encoder(self.encoder).transform(x)
@@ -134,8 +131,15 @@ def _bottom(index: np.ndarray, n: int) -> np.ndarray:
 
 def _scored(latents: StoredLatents, z_target: np.ndarray, shard: FrameShard, episodes: np.ndarray | None):
     """(index, episode, frame, s(f)) of the shard's frames (within ``episodes``), or None when empty."""
-    from hsr_curate.retrieve.behavior import nearest_target_score
+    got = _latents_in(latents, shard, episodes)
+    if got is None:
+        return None
+    idx, ep, fr, z = got
+    return idx, ep, fr, nearest_target_score(z, z_target)
 
+
+def _latents_in(latents: StoredLatents, shard: FrameShard, episodes: np.ndarray | None):
+    """(index, episode, frame, z) of the shard's frames (within ``episodes``), or None when empty."""
     if episodes is not None and not latents.has(shard):
         ep_only = read_shard(shard, ["episode_index"]).column("episode_index").to_numpy()
         if not np.isin(ep_only, episodes).any():
@@ -144,9 +148,19 @@ def _scored(latents: StoredLatents, z_target: np.ndarray, shard: FrameShard, epi
     if episodes is not None:
         m = np.isin(ep, episodes)
         idx, ep, fr, z = idx[m], ep[m], fr[m], z[m]
-    if len(idx) == 0:
-        return None
-    return idx, ep, fr, nearest_target_score(z, z_target)
+    return None if len(idx) == 0 else (idx, ep, fr, z)
+
+
+@dataclass(frozen=True)
+class ScoreJob:
+    """Per shard: s(f) of every frame of ``episodes`` (all: None), in frame order."""
+
+    latents: StoredLatents
+    z_target: np.ndarray
+    episodes: np.ndarray | None = None
+
+    def __call__(self, shard: FrameShard):
+        return _scored(self.latents, self.z_target, shard, self.episodes)
 
 
 @dataclass(frozen=True)
@@ -228,12 +242,14 @@ def merge_top_k(parts: Sequence[dict], k: int | None, sample: int = 0) -> dict:
 # ---- prior-level entry points --------------------------------------------------------------------
 @dataclass(frozen=True)
 class _LatentArrays:
-    """A shard's (index, episode, frame, z), computed or read from the store."""
+    """A shard's (index, episode, frame, z) (of ``episodes``; all: None), computed or read from the
+    store; None when the shard has none of them."""
 
-    job: LatentJob
+    job: StoredLatents
+    episodes: np.ndarray | None = None
 
     def __call__(self, shard: FrameShard):
-        return self.job.compute(shard)
+        return _latents_in(self.job, shard, self.episodes)
 
 
 @dataclass
@@ -280,15 +296,25 @@ class PriorShards:
             engine or LocalEngine(),
         )
 
-    def latents(self):
-        """Every frame's latent as one :class:`~hsr_curate.retrieve.behavior.Latents` (global order)."""
-        from hsr_curate.retrieve.behavior import Latents
-
-        parts = self.engine.map(_LatentArrays(self.latent_job), self.shards, desc="latent shards")
+    def latents(self, episodes: Sequence[int] | None = None) -> Latents:
+        """The latent of every frame (of ``episodes``; all: None) as one :class:`Latents`, in global
+        order; shards without any of ``episodes`` are not read."""
+        job = _LatentArrays(self.latent_job, _episode_set(episodes))
+        parts = [p for p in self.engine.map(job, self.shards, desc="latent shards") if p is not None]
         if not parts:
             d = self.latent_job.latent_dim
             return Latents(np.zeros((0, d), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64))
         return Latents(*(np.concatenate([p[i] for p in parts]) for i in (3, 1, 2)))
+
+    def scores(
+        self, z_target: np.ndarray, episodes: Sequence[int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s(f), episode_index, frame_index) of every frame (of ``episodes``), global order."""
+        job = ScoreJob(self.latent_job, np.ascontiguousarray(z_target, np.float32), _episode_set(episodes))
+        parts = [p for p in self.engine.map(job, self.shards, desc="score shards") if p is not None]
+        if not parts:
+            return np.zeros(0), _E, _E
+        return tuple(np.concatenate([p[i] for p in parts]) for i in (3, 1, 2))
 
     def encode(self) -> list[dict]:
         """Latents of every shard into the store (finished shards are skipped)."""
@@ -298,7 +324,7 @@ class PriorShards:
         self, z_target: np.ndarray, k: int, episodes: Sequence[int] | None = None, sample: int = 0
     ) -> dict:
         """Exact top-``k`` frames by s(f), plus ``sample_*`` arrays: s(f) of ``sample`` scored frames."""
-        eps = None if episodes is None else np.unique(np.asarray(list(episodes), np.int64))
+        eps = _episode_set(episodes)
         job = TopKJob(self.latent_job, np.ascontiguousarray(z_target, np.float32), int(k), eps, int(sample))
         # fold as shards finish: memory holds at most 2k candidates (+ 2 samples), never every shard's list
         return self.engine.fold(
@@ -316,7 +342,7 @@ class PriorShards:
         (Behavior Retrieval's rule), and the cutoff in s: one pass for the range, one for the
         selection; with ``sample``, also the ``sample_*`` score arrays of :meth:`top_k`."""
         zt = np.ascontiguousarray(z_target, np.float32)
-        eps = None if episodes is None else np.unique(np.asarray(list(episodes), np.int64))
+        eps = _episode_set(episodes)
         lo, hi = self.engine.fold(
             ScoreRangeJob(self.latent_job, zt, eps),
             self.shards,
@@ -328,6 +354,10 @@ class PriorShards:
         job = AboveJob(self.latent_job, zt, cutoff, eps, int(sample))
         parts = self.engine.map(job, self.shards, desc="threshold shards")
         return merge_top_k([_EMPTY_TOP, *parts], None, int(sample)), float(cutoff)
+
+
+def _episode_set(episodes: Sequence[int] | None) -> np.ndarray | None:
+    return None if episodes is None else np.unique(np.asarray(list(episodes), np.int64))
 
 
 def default_store(src, encoder) -> Path:

@@ -45,10 +45,3 @@ def engine_overrides(
         "engine.remote_base": remote_base,
         "engine.features": features,
     }
-
-
-def engine_from(cfg) -> Any:
-    """The engine an ``EngineConfig`` names."""
-    from hsr_curate.scale.engine import get_engine
-
-    return get_engine(cfg.name, workers=cfg.workers, address=cfg.address)

@@ -124,8 +124,8 @@ def _train_or_load(
 ):
     """The bundled policy trained on the train split: from the cache, or trained and cached."""
     from hsr_curate.console import progress
+    from hsr_curate.scale.engine import engine_from
     from hsr_curate.scale.jobs import ShardedEmbedder
-    from hsr_curate.scale.options import engine_from
     from hsr_curate.train.policy import BundledConfig, Normalizer, read_checkpoint, save_checkpoint
     from hsr_curate.train.trainer import FitOptions, Pool, Stage, fit
 

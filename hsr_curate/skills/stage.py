@@ -142,7 +142,7 @@ def run_cluster(
 
     from hsr_curate.data import open_dataset
     from hsr_curate.scale.jobs import ShardedEmbedder
-    from hsr_curate.scale.options import engine_from
+    from hsr_curate.scale.engine import engine_from
 
     timings = {} if timings is None else timings
     t0 = time.perf_counter()

@@ -183,7 +183,8 @@ def encode(
     """
     from hsr_curate.config import RetrieveConfig, resolve
     from hsr_curate.data import open_dataset
-    from hsr_curate.retrieve.behavior import VAEParams, encoder_dir, get_encoder
+    from hsr_curate.latent.behavior import VAEParams
+    from hsr_curate.retrieve.behavior import encoder_dir, get_encoder
 
     cfg = resolve(
         RetrieveConfig,

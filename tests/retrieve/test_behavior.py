@@ -1,14 +1,8 @@
 import numpy as np
 
 from hsr_curate.data import open_dataset
-from hsr_curate.retrieve.behavior import (
-    BehaviorEncoder,
-    VAEParams,
-    encode_source,
-    encoder_dir,
-    get_encoder,
-    nearest_target_score,
-)
+from hsr_curate.latent.behavior import BehaviorEncoder, VAEParams, nearest_target_score
+from hsr_curate.retrieve.behavior import encode_source, encoder_dir, get_encoder
 
 P = VAEParams(latent=4, epochs=3, hidden=32, batch_size=64)
 
@@ -51,3 +45,29 @@ def test_nearest_target_score_matches_brute_force():
     z, zt = rng.normal(size=(500, 8)).astype(np.float32), rng.normal(size=(40, 8)).astype(np.float32)
     brute = -np.sqrt(((z[:, None, :] - zt[None]) ** 2).sum(-1)).min(1)
     np.testing.assert_allclose(nearest_target_score(z, zt), brute, rtol=1e-4, atol=1e-4)
+
+
+def test_refit_forgets_the_first_fit():
+    rng = np.random.default_rng(2)
+    x1 = rng.normal(size=(200, 6)).astype(np.float32)
+    x2 = (5 + 3 * rng.normal(size=(150, 6))).astype(np.float32)
+    enc = BehaviorEncoder(P).fit(x1).fit(x2)
+    fresh = BehaviorEncoder(P).fit(x2)
+    np.testing.assert_array_equal(enc.mean_, fresh.mean_)
+    np.testing.assert_array_equal(enc.std_, fresh.std_)
+    assert enc.history_ == fresh.history_ and len(enc.history_) == P.epochs
+    np.testing.assert_array_equal(enc.transform(x2), fresh.transform(x2))
+
+
+def test_fit_leaves_torch_global_rng_alone_and_reports_epochs():
+    import torch
+
+    x = np.random.default_rng(3).normal(size=(200, 6)).astype(np.float32)
+    torch.manual_seed(1234)
+    state = torch.get_rng_state().clone()
+    seen: list[tuple[int, float]] = []
+    enc = BehaviorEncoder(P).fit(x, on_epoch=lambda epoch, loss: seen.append((epoch, loss)))
+    assert torch.equal(torch.get_rng_state(), state)
+    assert seen == list(enumerate(enc.history_)) and len(seen) == P.epochs
+    torch.manual_seed(99)  # another global seed: the fit is the same (it never reads the global RNG)
+    np.testing.assert_array_equal(BehaviorEncoder(P).fit(x).transform(x), enc.transform(x))

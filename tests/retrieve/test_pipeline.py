@@ -94,8 +94,8 @@ def test_frame_baselines_share_hsr_budgets(synth, tmp_path, method, budget):
 
 
 def test_br_threshold_rule_matches_brute_force(synth):
+    from hsr_curate.latent.behavior import nearest_target_score
     from hsr_curate.retrieve.base import RetrievalContext
-    from hsr_curate.retrieve.behavior import nearest_target_score
     from hsr_curate.retrieve.inputs import load_demos
 
     prior, target = open_dataset(synth["prior"]), open_dataset(synth["target"])

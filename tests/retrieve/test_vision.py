@@ -12,8 +12,8 @@ import pytest
 from _retrieve_helpers import fast_cfg
 
 from hsr_curate.data import make_synthetic_dataset, open_dataset
+from hsr_curate.latent.vision import flow_features, future_rows, image_features
 from hsr_curate.retrieve.pipeline import retrieve
-from hsr_curate.retrieve.vision import flow_features, future_rows, image_features
 from hsr_curate.scale.cameras import camera_spec, read_frames
 from hsr_curate.scale.shards import plan_shards, source_urls
 

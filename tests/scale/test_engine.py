@@ -37,7 +37,8 @@ def ray_cluster():
 
 @pytest.fixture(scope="module")
 def encoder(sim_prior):
-    from hsr_curate.retrieve.behavior import VAEParams, get_encoder
+    from hsr_curate.latent.behavior import VAEParams
+    from hsr_curate.retrieve.behavior import get_encoder
 
     return get_encoder(open_dataset(sim_prior), VAEParams(epochs=2, hidden=32))
 
@@ -253,7 +254,7 @@ def test_shards_align_to_row_groups_and_split_only_oversized_ones():
 def test_flow_latents_and_threshold_on_ray_equal_local(sim_prior, tmp_path, ray_cluster):
     """Frame latents (optical flow of the agent view, look-ahead across shard ends) and BR's
     two-pass threshold selection give the same arrays on both engines."""
-    from hsr_curate.retrieve.vision import FrameFeatures, ImageEncoder, ImageVAEParams
+    from hsr_curate.latent.vision import FrameFeatures, ImageEncoder, ImageVAEParams
     from hsr_curate.scale.cameras import camera_spec
     from hsr_curate.scale.image_jobs import FrameFeatureJob, FrameLatentJob
 

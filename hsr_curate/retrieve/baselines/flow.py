@@ -5,7 +5,7 @@ the prior's flow, scores every prior frame by s(f) = max_j −‖z_f − z_j^tar
 and keeps the top δ share of the prior (``flow_fraction``, 10%: its retrieval script's default
 threshold). Here the flow is OpenCV's classical DIS (or Farnebäck) flow instead of GMFlow, which
 needs pretrained weights; the flow VAE is a small CNN on a pooled flow grid instead of ResNet-18,
-and its latents are cached per shard like the behaviour latents (:mod:`hsr_curate.retrieve.vision`).
+and its latents are cached per shard like the behaviour latents (:mod:`hsr_curate.latent.vision`).
 FR's flow-prediction auxiliary loss belongs to its policy, not its retrieval, and is not used.
 """
 

@@ -10,6 +10,7 @@ the posterior-mean ``transform`` with padded small blocks, ``save``/``load`` and
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, ClassVar
@@ -29,7 +30,8 @@ def vae_module(enc, dec):
     """A torch VAE over ``enc`` (input → 2 × latent numbers) and ``dec`` (latent → input).
 
     ``encode(x) -> (mu, logvar)``; ``forward(x) -> (reconstruction, mu, logvar)`` with the
-    reparameterisation trick. Submodules are named ``enc`` / ``dec`` (the saved weights' keys).
+    reparameterisation trick (noise from the ``.noise`` generator when set). Submodules are named
+    ``enc`` / ``dec`` (the saved weights' keys).
     """
     import torch
     from torch import nn
@@ -38,6 +40,7 @@ def vae_module(enc, dec):
         def __init__(self) -> None:
             super().__init__()
             self.enc, self.dec = enc, dec
+            self.noise: torch.Generator | None = None  # the reparameterisation noise's generator
 
         def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             mu, logvar = self.enc(x).chunk(2, dim=-1)
@@ -45,7 +48,8 @@ def vae_module(enc, dec):
 
         def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
             mu, logvar = self.encode(x)
-            z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
+            eps = torch.randn(mu.shape, generator=self.noise, dtype=mu.dtype)
+            z = mu + eps * (0.5 * logvar).exp()
             return self.dec(z), mu, logvar
 
     return VAE()
@@ -82,40 +86,80 @@ class LatentVAE:
         self.std_ = np.maximum(np.asarray(std, np.float32), 1e-6)  # constant dims stay finite
         return self
 
-    def fit(self, x: np.ndarray) -> LatentVAE:
+    def fit(
+        self,
+        x: np.ndarray,
+        stats: tuple[np.ndarray, np.ndarray] | None = None,
+        on_epoch: Callable[[int, float], None] | None = None,
+    ) -> LatentVAE:
+        """Train from scratch on ``x`` (a second ``fit`` forgets the first, as in sklearn).
+
+        ``stats`` is the (mean, std) to normalise with when the caller knows better than ``x``
+        (the whole prior, while ``x`` is a subsample). ``on_epoch(epoch, mean_loss)`` after each
+        epoch (a progress bar, see :func:`fit_with_progress`). Every random draw comes from
+        generators seeded by ``params.seed``, so torch's global RNG is left as it was.
+        """
         import torch
 
         p = self.params
         x = np.asarray(x, np.float32)
         if len(x) == 0:
             raise DataError(f"{self.label}: no frames to train on")
-        if self.mean_ is None:
-            self.set_stats(*self.stats(x))
-        torch.manual_seed(p.seed)
+        self.set_stats(*(self.stats(x) if stats is None else stats))
+        self.history_ = []
+        # init + reparameterisation noise: the same stream torch.manual_seed(seed) once gave them
+        noise = torch.Generator().manual_seed(p.seed)
+        model = self._init_network(x.shape[1], noise)
         gen = torch.Generator().manual_seed(p.seed)
-        model = self.network(x.shape[1])
         opt = torch.optim.Adam(model.parameters(), lr=p.lr)
         data = torch.from_numpy(self._norm(x))
         bs = min(p.batch_size, len(data))
-        with progress() as bar:
-            task = bar.add_task(f"train {self.label}", total=p.epochs, status="")
-            for _ in range(p.epochs):
-                perm = torch.randperm(len(data), generator=gen)
-                total = 0.0
-                for i in range(0, len(data) - bs + 1, bs):
-                    xb = data[perm[i : i + bs]]
-                    recon, mu, logvar = model(xb)
-                    rec = ((recon - xb) ** 2).sum(-1).mean()
-                    kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
-                    loss = rec + p.kl_weight * kl
-                    opt.zero_grad()
-                    loss.backward()
-                    opt.step()
-                    total += float(loss.detach()) * len(xb)
-                self.history_.append(total / max(1, (len(data) // bs) * bs))
-                bar.update(task, advance=1, status=f"loss {self.history_[-1]:.3f}")
+        for epoch in range(p.epochs):
+            perm = torch.randperm(len(data), generator=gen)
+            total = 0.0
+            for i in range(0, len(data) - bs + 1, bs):
+                xb = data[perm[i : i + bs]]
+                recon, mu, logvar = model(xb)
+                rec = ((recon - xb) ** 2).sum(-1).mean()
+                kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp()).sum(-1)).mean()
+                loss = rec + p.kl_weight * kl
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(xb)
+            self.history_.append(total / max(1, (len(data) // bs) * bs))
+            if on_epoch is not None:
+                on_epoch(epoch, self.history_[-1])
+        model.noise = None  # inference draws nothing; a loaded model has no generator either
         self.model_ = model.eval()
         return self
+
+    def _init_network(self, d_in: int, gen):
+        """:meth:`network` with torch's default init drawn from ``gen`` instead of the global RNG.
+
+        Built on the meta device (drawing nothing), then every Linear / Conv is initialised in
+        construction order exactly as its ``reset_parameters`` would (kaiming-uniform weight,
+        uniform bias in ±1/sqrt(fan_in)), so the weights equal a global-seeded construction's.
+        """
+        import math
+
+        import torch
+        from torch import nn
+
+        with torch.device("meta"):
+            model = self.network(d_in)
+        model = model.to_empty(device="cpu")
+        for m in model.modules():
+            if isinstance(m, (nn.Linear, nn.Conv1d, nn.Conv2d, nn.Conv3d)):
+                nn.init.kaiming_uniform_(m.weight, a=math.sqrt(5), generator=gen)
+                if m.bias is not None:
+                    fan_in, _ = nn.init._calculate_fan_in_and_fan_out(m.weight)
+                    bound = 1 / math.sqrt(fan_in) if fan_in > 0 else 0
+                    nn.init.uniform_(m.bias, -bound, bound, generator=gen)
+            elif [*m.parameters(recurse=False), *m.buffers(recurse=False)]:
+                raise TypeError(f"{self.label}: no seeded init for {type(m).__name__}")
+        model.noise = gen
+        return model
 
     # -- transform ------------------------------------------------------------------------------
     def _norm(self, x: np.ndarray) -> np.ndarray:
@@ -186,9 +230,22 @@ class LatentVAE:
 
     @classmethod
     def _from_parts(cls, meta: dict, state_dict: dict):
+        import torch
+
         params = cls.params_cls(**meta["params"])
         enc = cls(params).set_stats(np.array(meta["mean"]), np.array(meta["std"]))
-        model = enc.network(int(meta["d_in"]))
-        model.load_state_dict(state_dict)
+        with torch.device("meta"):  # no init drawn from the global RNG: the weights are loaded
+            model = enc.network(int(meta["d_in"]))
+        model.load_state_dict(state_dict, assign=True)
         enc.model_ = model.eval()
         return enc
+
+
+def fit_with_progress(enc: LatentVAE, x: np.ndarray, stats=None) -> LatentVAE:
+    """``enc.fit`` with a rich bar on stderr (epochs, last loss): what the CLI's stages show."""
+    p = enc.params
+    with progress() as bar:
+        task = bar.add_task(f"train {enc.label}", total=p.epochs, status="")
+        return enc.fit(
+            x, stats, on_epoch=lambda _, loss: bar.update(task, advance=1, status=f"loss {loss:.3f}")
+        )

@@ -1,7 +1,7 @@
 """Frame encoders for the image-based baselines: optical flow (Flow Retrieval) and appearance (STRAP).
 
 Both turn one camera's frames into a small per-frame vector and embed it with a CNN VAE trained on
-the prior (:class:`ImageEncoder`, the :class:`~hsr_curate.retrieve.vae.LatentVAE` core with a conv
+the prior (:class:`ImageEncoder`, the :class:`~hsr_curate.latent.vae.LatentVAE` core with a conv
 network), so retrieval compares frames in a learned latent like BR does in its state-action one.
 
 - ``flow``: dense optical flow from frame t to frame t+h of the same episode (h = the flow horizon;
@@ -21,7 +21,7 @@ import numpy as np
 
 from hsr_curate.config import RetrieveConfig, VisionConfig, config_default
 from hsr_curate.errors import ConfigError
-from hsr_curate.retrieve.vae import LatentVAE, vae_module
+from hsr_curate.latent.vae import LatentVAE, vae_module
 
 KINDS = ("flow", "image")
 CHANNELS = {"flow": 2, "image": 3}
