@@ -116,7 +116,7 @@ def train_lerobot(
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
     from hsr_curate.console import progress
-    from hsr_curate.train.two_stage import RunResult, describe_stages
+    from hsr_curate.train.run_result import RunResult, describe_stages
 
     kind = config.policy.split(":", 1)[1]
     torch.manual_seed(config.seed)

@@ -24,7 +24,7 @@ import json
 import shutil
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,34 +37,7 @@ from hsr_curate.data import Source, open_dataset
 from hsr_curate.data.compat import check_retrieved
 from hsr_curate.errors import DataError, HsrError
 from hsr_curate.fsutil import atomic_dir, check_writable, write_text_atomic
-
-
-@dataclass
-class StagePlan:
-    """``steps`` over a weighted mixture of named datasets."""
-
-    name: str
-    steps: int
-    parts: list[tuple[str, float]]
-
-
-@dataclass
-class RunResult:
-    out: Path
-    mode: str
-    policy: str
-    total_steps: int
-    stages: list[dict] = field(default_factory=list)
-    final_loss: float | None = None
-    seconds: float = 0.0
-    samples_per_s: float = 0.0
-    resumed_from: int | None = None
-    config: dict = field(default_factory=dict)
-
-    def to_json(self) -> dict:
-        d = asdict(self)
-        d["out"] = str(self.out)
-        return d
+from hsr_curate.train.run_result import RunResult, StagePlan, describe_stages
 
 
 @dataclass
@@ -140,26 +113,6 @@ class TrainSet:
             if self.segments is None
             else load_segments(self.src, self.segments, **kw)
         )
-
-
-def describe_stages(plans: list[StagePlan], frames: dict[str, int], sets: dict) -> list[dict]:
-    """What each stage trained on, for ``run.json`` (shared by every training backend)."""
-    return [
-        {
-            "name": p.name,
-            "steps": p.steps,
-            "datasets": {
-                n: {
-                    "weight": w,
-                    "frames": frames[n],
-                    "episodes": int(sets[n].num_episodes),
-                    "frame_weights": getattr(sets[n], "frame_weights", lambda: None)() is not None,
-                }  # fmt: skip
-                for n, w in p.parts
-            },
-        }
-        for p in plans
-    ]
 
 
 def plan_stages(config: TrainConfig, available: set[str]) -> list[StagePlan]:

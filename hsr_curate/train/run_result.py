@@ -1,0 +1,58 @@
+"""What a training run is and reports: the stage plan and ``run.json``'s result, for every backend.
+
+Its own module so the backends (:mod:`hsr_curate.train.two_stage`'s bundled policy and
+:mod:`hsr_curate.train.lerobot_adapter`) share them without importing each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+
+@dataclass
+class StagePlan:
+    """``steps`` over a weighted mixture of named datasets."""
+
+    name: str
+    steps: int
+    parts: list[tuple[str, float]]
+
+
+@dataclass
+class RunResult:
+    out: Path
+    mode: str
+    policy: str
+    total_steps: int
+    stages: list[dict] = field(default_factory=list)
+    final_loss: float | None = None
+    seconds: float = 0.0
+    samples_per_s: float = 0.0
+    resumed_from: int | None = None
+    config: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["out"] = str(self.out)
+        return d
+
+
+def describe_stages(plans: list[StagePlan], frames: dict[str, int], sets: dict) -> list[dict]:
+    """What each stage trained on, for ``run.json`` (shared by every training backend)."""
+    return [
+        {
+            "name": p.name,
+            "steps": p.steps,
+            "datasets": {
+                n: {
+                    "weight": w,
+                    "frames": frames[n],
+                    "episodes": int(sets[n].num_episodes),
+                    "frame_weights": getattr(sets[n], "frame_weights", lambda: None)() is not None,
+                }  # fmt: skip
+                for n, w in p.parts
+            },
+        }
+        for p in plans
+    ]
