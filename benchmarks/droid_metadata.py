@@ -159,14 +159,21 @@ class TimedEmbedder:
 
 
 def child_info(root: str) -> dict:
-    from hsr_curate.testing import invoke
+    import contextlib
+    import io
 
+    from hsr_curate.cli import main
+
+    out = io.StringIO()
     t0 = time.perf_counter()
-    r = invoke("info", root, "--mapping", "droid", "--json")
+    with contextlib.redirect_stdout(out):
+        try:
+            main(["info", root, "--mapping", "droid", "--json"])
+        except SystemExit as e:
+            if e.code:
+                raise
     wall = time.perf_counter() - t0
-    if r.exit_code != 0:
-        raise SystemExit(r.stderr)
-    d = json.loads(r.stdout)
+    d = json.loads(out.getvalue())
     return {
         "timing_s": d["timing_s"],
         "wall_s": round(wall, 2),

@@ -159,6 +159,6 @@ def main(argv: list[str] | None = None) -> None:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
     if _state["interrupted"] or rc == 130:  # typer returns 130 for a KeyboardInterrupt
-        _interrupted(hard=argv is None)  # in-process callers (hsr_curate.testing.invoke) get SystemExit
+        _interrupted(hard=argv is None)  # in-process callers (tests' invoke) get SystemExit
     if isinstance(rc, int) and rc != 0:
         sys.exit(rc)

@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from _helpers import invoke
 
 from hsr_curate.data import make_synthetic_dataset, open_dataset
-from hsr_curate.testing import invoke
 
 
 def run_cli(*args: str):

@@ -75,8 +75,9 @@ def test_precedence_defaults_preset_yaml_flags(tmp_path: Path):
 
 
 def test_bench_verb_applies_preset_then_yaml_then_flags(tmp_path: Path, monkeypatch):
+    from _helpers import invoke
+
     import hsr_curate.bench.runner as runner
-    from hsr_curate.testing import invoke
 
     seen = {}
 

@@ -123,7 +123,7 @@ def test_an_output_may_not_equal_or_contain_an_input(tmp_path):
 def test_the_cli_holds_the_out_lock_for_the_whole_command(tmp_path):
     """A second command into the same --out is refused at its start (e.g. two trainings sharing
     one checkpoint dir), not only when the first one renames its output."""
-    from hsr_curate.testing import invoke
+    from _helpers import invoke
 
     out, marker = tmp_path / "run", tmp_path / "marker"
     child = _hold(out, marker)

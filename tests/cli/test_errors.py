@@ -1,6 +1,6 @@
 """No silent wrong answers, one clear line per mistake (issue #14, items 6, 8, 9, 10, 11).
 
-Most checks run the CLI in-process (:func:`hsr_curate.testing.invoke`); the ones about what a
+Most checks run the CLI in-process (:func:`_helpers.invoke`); the ones about what a
 fresh process prints (library log lines, the OpenGL backend picked before ``import mujoco``) run
 the console script in a subprocess.
 """
@@ -15,8 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from hsr_curate.testing import invoke
+from _helpers import invoke
 
 CLI = str(Path(sys.executable).with_name("hsr-curate"))
 TASKS = ("pick up the red block", "open the drawer", "turn on the stove", "push the mug to the left")

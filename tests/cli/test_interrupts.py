@@ -15,9 +15,9 @@ import time
 from pathlib import Path
 
 import pytest
+from _helpers import invoke
 
 from hsr_curate.fsutil import atomic_dir
-from hsr_curate.testing import invoke
 
 CLI = str(Path(sys.executable).with_name("hsr-curate"))
 

@@ -6,8 +6,7 @@ import json
 
 import hsr_tests_retrieval_fixture as retrieval_fixture  # registered by conftest.py
 import pandas as pd
-
-from hsr_curate.testing import invoke
+from _helpers import invoke
 
 
 def test_export_lerobot_verifies_each_subset_in_place(retrieval_out):

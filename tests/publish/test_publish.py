@@ -7,9 +7,8 @@ import socket
 
 import hsr_tests_retrieval_fixture as retrieval_fixture  # registered by conftest.py
 import pytest
+from _helpers import invoke
 from fake_hub import TOKEN, FakeHub
-
-from hsr_curate.testing import invoke
 
 REPO = "user/hsr-drawer"
 MAX_REQUESTS = 30

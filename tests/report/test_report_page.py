@@ -196,7 +196,7 @@ def test_thumbnail_strips_are_capped_not_scaled_with_the_prior(report):
 
 
 def test_report_writes_nothing_on_bad_input(tmp_path):
-    from hsr_curate.testing import invoke
+    from _helpers import invoke
 
     (tmp_path / "run").mkdir()
     res = invoke("report", str(tmp_path / "run"), "--out", str(tmp_path / "rep"))
@@ -209,7 +209,7 @@ def test_report_writes_nothing_on_bad_input(tmp_path):
 
 
 def test_cli_compares_several_outputs(pipeline, tmp_path):
-    from hsr_curate.testing import invoke
+    from _helpers import invoke
 
     runs = pipeline["runs"]
     res = invoke("report", str(runs["hsr"]), str(runs["language"]), "--out", str(tmp_path / "r"), "--json")

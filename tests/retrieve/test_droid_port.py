@@ -13,8 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-
-from hsr_curate.testing import invoke
+from _helpers import invoke
 
 FAILED = {18, 19}
 NO_INSTRUCTION = {20, 21, 22}

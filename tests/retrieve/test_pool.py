@@ -5,9 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
+from _helpers import invoke
 from _retrieve_helpers import fast_cfg
-
-from hsr_curate.testing import invoke
 
 
 @pytest.fixture(scope="module")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from _helpers import invoke
 from typer.testing import CliRunner
 
 from hsr_curate.cli import app
-from hsr_curate.testing import invoke
 
 
 def _run(args):

@@ -114,7 +114,7 @@ def test_retrieval_json_records_the_gate_as_it_ran(synth, skills, tmp_path):
 
 
 def test_plan_stores_skills_dir_absolute(skills, tmp_path, monkeypatch):
-    from hsr_curate.testing import invoke
+    from _helpers import invoke
 
     monkeypatch.chdir(skills.parent)
     res = invoke(

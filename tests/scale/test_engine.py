@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from _helpers import FlakyJob
 
 from hsr_curate.config import ClusterConfig, EmbedderConfig, EngineConfig, RetrieveConfig
 from hsr_curate.data import open_dataset
@@ -21,7 +23,6 @@ from hsr_curate.scale.engine import LocalEngine, RayEngine, get_engine
 from hsr_curate.scale.jobs import PriorShards, ShardedEmbedder, merge_top_k, stable_top
 from hsr_curate.scale.shards import plan_shards, read_shard, source_urls
 from hsr_curate.scale.store import ShardStore, read_latents
-from hsr_curate.testing import FlakyJob
 
 ray = pytest.importorskip("ray")
 
@@ -31,6 +32,8 @@ SHARD = 1000  # the sim prior has ~5k frames: several shards, some straddling ep
 @pytest.fixture(scope="module")
 def ray_cluster():
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # test jobs travel by value: a worker cannot import the tests tree (only hsr_curate)
+    ray.cloudpickle.register_pickle_by_value(sys.modules[FlakyJob.__module__])
     yield
     ray.shutdown()
 
@@ -193,7 +196,7 @@ def test_sharded_embedder_equals_across_engines_and_caches(tmp_path, ray_cluster
 
 
 def test_encode_cli_writes_features_and_resumes(sim_prior, sim_targets, tmp_path):
-    from hsr_curate.testing import invoke
+    from _helpers import invoke
 
     feats = tmp_path / "feats"
     args = ("encode", str(sim_prior), "--epochs", "2", "--features", str(feats), "--shard-frames", "1500")

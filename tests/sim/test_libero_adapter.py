@@ -7,11 +7,11 @@ import sys
 
 import numpy as np
 import pytest
+from _helpers import invoke
 from scipy.spatial.transform import Rotation
 
 from hsr_curate.errors import HsrError
 from hsr_curate.sim.libero import CAMERAS, STATE_KEY, adapt_observation, quat_to_axis_angle
-from hsr_curate.testing import invoke
 
 HAS_LIBERO = importlib.util.find_spec("libero") is not None
 

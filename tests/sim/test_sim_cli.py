@@ -6,10 +6,10 @@ import json
 from pathlib import Path
 
 import numpy as np
+from _helpers import invoke
 from PIL import Image
 
 from hsr_curate.sim.policy import load_policy
-from hsr_curate.testing import invoke
 
 
 def test_tasks_json():

@@ -31,7 +31,7 @@ def test_pretrain_on_rerank_needs_d_rerank(tiny_config):
 
 
 def test_train_verb_runs_the_real_robot_recipe(target_root, retrieved_dir, tmp_path):
-    from hsr_curate.testing import invoke
+    from _helpers import invoke
 
     cfg = tmp_path / "run.yaml"
     cfg.write_text("train:\n  batch_size: 8\n  chunk: 4\n  image_size: 16\n  use_images: false\n")

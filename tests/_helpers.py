@@ -1,4 +1,4 @@
-"""Test helpers shipped with the package (used by our tests and handy for users' own).
+"""Test helpers (``from _helpers import invoke``: the root conftest puts ``tests/`` on ``sys.path``).
 
 ``invoke`` runs the CLI in-process — importing torch + lerobot costs 10+ s per subprocess on a
 2-core machine, so tests call verbs here and keep real subprocess runs for the console script itself.
@@ -34,8 +34,8 @@ def invoke(*args: str) -> CliResult:
 
 class FlakyJob:
     """An engine job that fails the first call per item (a marker file records it), then returns
-    ``item * 10``: a transient worker fault, for testing retries on any engine. Lives in the package
-    because Ray workers import jobs by module, and test modules are not importable there."""
+    ``item * 10``: a transient worker fault, for testing retries on any engine. Ray workers cannot
+    import the tests tree, so the Ray tests ship this module by value (``register_pickle_by_value``)."""
 
     def __init__(self, root) -> None:
         from pathlib import Path
