@@ -26,6 +26,13 @@ from hsr_curate.errors import DataError
 BATCH_ROWS = 65_536
 
 
+def episode_variants(episodes: pd.DataFrame) -> list[list[str]]:
+    """Each episode's instruction variants: its ``variants`` column, else ``[task]``; empty ones dropped."""
+    if "variants" in episodes:
+        return [[str(v) for v in vs if str(v).strip()] for vs in episodes["variants"]]
+    return [[t] if t.strip() else [] for t in episodes["task"].astype(str)]
+
+
 @dataclass
 class EpisodeLabels:
     """``table``: one row per episode — ``episode_index``, ``variants`` (the distinct non-empty

@@ -16,15 +16,9 @@ import pandas as pd
 
 from hsr_curate.config import LANG_MIN_SIMILARITY
 from hsr_curate.console import warn
+from hsr_curate.data.labels import episode_variants
 from hsr_curate.errors import HsrError
 from hsr_curate.retrieve.frames import resolve_count
-
-
-def episode_variants(episodes: pd.DataFrame) -> list[list[str]]:
-    """Each episode's instruction variants: its ``variants`` column, else ``[task]``; empty ones dropped."""
-    if "variants" in episodes:
-        return [[str(v) for v in vs if str(v).strip()] for vs in episodes["variants"]]
-    return [[t] if t.strip() else [] for t in episodes["task"].astype(str)]
 
 
 def variant_vectors(episodes: pd.DataFrame, embedder) -> tuple[np.ndarray, np.ndarray]:

@@ -27,7 +27,7 @@ def episode_table(episodes: pd.DataFrame, where: str) -> tuple[pd.DataFrame, dic
     variants) or ``task``. An episode without any instruction is left out and counted; only a
     prior where every episode lacks one is an error.
     """
-    from hsr_curate.retrieve.language import episode_variants
+    from hsr_curate.data.labels import episode_variants
 
     eps = episodes.assign(variants=[[v.strip() for v in vs] for vs in episode_variants(episodes)])
     has = eps["variants"].map(len) > 0
@@ -141,8 +141,8 @@ def run_cluster(
     import time
 
     from hsr_curate.data import open_dataset
-    from hsr_curate.scale.jobs import ShardedEmbedder
     from hsr_curate.scale.engine import engine_from
+    from hsr_curate.scale.jobs import ShardedEmbedder
 
     timings = {} if timings is None else timings
     t0 = time.perf_counter()
