@@ -75,8 +75,9 @@ def test_precedence_defaults_preset_yaml_flags(tmp_path: Path):
 
 
 def test_bench_verb_applies_preset_then_yaml_then_flags(tmp_path: Path, monkeypatch):
+    from _helpers import invoke
+
     import hsr_curate.bench.runner as runner
-    from hsr_curate.testing import invoke
 
     seen = {}
 
@@ -96,9 +97,9 @@ def test_bench_verb_applies_preset_then_yaml_then_flags(tmp_path: Path, monkeypa
 
 
 def test_each_default_lives_once():
-    from hsr_curate.retrieve.behavior import VAEParams
+    from hsr_curate.latent.behavior import VAEParams
+    from hsr_curate.latent.vision import FrameFeatures, ImageVAEParams
     from hsr_curate.retrieve.language import language_stage
-    from hsr_curate.retrieve.vision import FrameFeatures, ImageVAEParams
 
     r = C.RetrieveConfig()
     assert VAEParams() == VAEParams.from_config(r)

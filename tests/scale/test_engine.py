@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from _helpers import FlakyJob
 
 from hsr_curate.config import ClusterConfig, EmbedderConfig, EngineConfig, RetrieveConfig
 from hsr_curate.data import open_dataset
@@ -21,7 +23,6 @@ from hsr_curate.scale.engine import LocalEngine, RayEngine, get_engine
 from hsr_curate.scale.jobs import PriorShards, ShardedEmbedder, merge_top_k, stable_top
 from hsr_curate.scale.shards import plan_shards, read_shard, source_urls
 from hsr_curate.scale.store import ShardStore, read_latents
-from hsr_curate.testing import FlakyJob
 
 ray = pytest.importorskip("ray")
 
@@ -31,13 +32,16 @@ SHARD = 1000  # the sim prior has ~5k frames: several shards, some straddling ep
 @pytest.fixture(scope="module")
 def ray_cluster():
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # test jobs travel by value: a worker cannot import the tests tree (only hsr_curate)
+    ray.cloudpickle.register_pickle_by_value(sys.modules[FlakyJob.__module__])
     yield
     ray.shutdown()
 
 
 @pytest.fixture(scope="module")
 def encoder(sim_prior):
-    from hsr_curate.retrieve.behavior import VAEParams, get_encoder
+    from hsr_curate.latent.behavior import VAEParams
+    from hsr_curate.retrieve.behavior import get_encoder
 
     return get_encoder(open_dataset(sim_prior), VAEParams(epochs=2, hidden=32))
 
@@ -192,7 +196,7 @@ def test_sharded_embedder_equals_across_engines_and_caches(tmp_path, ray_cluster
 
 
 def test_encode_cli_writes_features_and_resumes(sim_prior, sim_targets, tmp_path):
-    from hsr_curate.testing import invoke
+    from _helpers import invoke
 
     feats = tmp_path / "feats"
     args = ("encode", str(sim_prior), "--epochs", "2", "--features", str(feats), "--shard-frames", "1500")
@@ -253,7 +257,7 @@ def test_shards_align_to_row_groups_and_split_only_oversized_ones():
 def test_flow_latents_and_threshold_on_ray_equal_local(sim_prior, tmp_path, ray_cluster):
     """Frame latents (optical flow of the agent view, look-ahead across shard ends) and BR's
     two-pass threshold selection give the same arrays on both engines."""
-    from hsr_curate.retrieve.vision import FrameFeatures, ImageEncoder, ImageVAEParams
+    from hsr_curate.latent.vision import FrameFeatures, ImageEncoder, ImageVAEParams
     from hsr_curate.scale.cameras import camera_spec
     from hsr_curate.scale.image_jobs import FrameFeatureJob, FrameLatentJob
 
