@@ -358,7 +358,9 @@ class TrainConfig(StageConfig):
     # added by the trainer (additive): checkpointing, the bundled model's inputs, execution, init
     save_every: int = Field(default=500, ge=1, description="Checkpoint every N steps.")
     augment: bool = Field(default=True, description="Random-shift image augmentation.")
-    shift_pad: int = Field(default=4, ge=1, description="Its range: pixels each side (at image_size).")
+    shift_pad: int = Field(
+        default=4, ge=1, description="Random-shift range: pixels each side (at image_size)."
+    )
     state_noise: float = Field(
         default=0.0, ge=0, description="Gaussian noise on normalised state inputs (lowdim)."
     )
@@ -556,7 +558,11 @@ def _read_yaml(path: Path) -> dict[str, Any]:
 
 
 def resolve[C: StageConfig](
-    cls: type[C], config_file: Path | None = None, preset: dict[str, Any] | None = None, **overrides: Any
+    cls: type[C],
+    config_file: Path | None = None,
+    preset: dict[str, Any] | None = None,
+    flag_names: dict[str, str] | None = None,
+    **overrides: Any,
 ) -> C:
     """Build ``cls`` from its defaults, a ``preset``, an optional YAML file, then non-``None`` overrides
     (later wins: defaults < preset < YAML < flags).
@@ -564,7 +570,8 @@ def resolve[C: StageConfig](
     A YAML file may hold the stage's keys at top level or under the stage's section name; when
     a section with the stage's name exists, only that section is used. A top-level key that is no
     stage's section or field, and a key inside this stage's section that is not its field, are
-    errors naming the file and key.
+    errors naming the file and key. ``flag_names`` (key → flag) names a bad flag value by the flag
+    the user typed (default: ``--`` + the key, dashed).
     """
     values: dict[str, Any] = dict(preset or {})
     where = "flags"
@@ -600,6 +607,6 @@ def resolve[C: StageConfig](
             (k for k, v in overrides.items() if v is not None and k in (field, str(err["loc"][0]))), None
         )
         if flag is not None:  # the value came from a flag: name the flag
-            where = "--" + flag.replace("_", "-").replace(".", "-")
+            where = (flag_names or {}).get(flag) or "--" + flag.replace("_", "-").replace(".", "-")
             raise ConfigError(f"{where}: invalid value {err.get('input')!r}: {err['msg']}") from e
         raise ConfigError(f"{where}: invalid value for '{field}': {err['msg']}") from e

@@ -8,7 +8,7 @@ long skills get low confidence, so the planner prefers decompositions into skill
 
 A skill with a single episode cannot be validated without losing its only training example: its
 episode stays in the train split, ``n_val`` is 0, H(s) is that episode's length and L_val(s) is
-imputed as the largest measured L_val (the pessimistic choice). ``score.json`` in the skills dir
+imputed as the largest measured L_val (the pessimistic choice). ``score.json`` in the scored dir
 flags it (``imputed``), with the split and every validation loss.
 
 The arithmetic (:func:`split_by_skill`, :func:`confidence_scores`) is pure and tested by hand; the
@@ -18,6 +18,7 @@ alpha/beta costs only the loss evaluation.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import shutil
@@ -30,7 +31,7 @@ import pandas as pd
 from hsr_curate.cache import cache_root, file_fingerprint, stable_hash
 from hsr_curate.config import ScoreConfig, TrainConfig
 from hsr_curate.errors import DataError, HsrError
-from hsr_curate.fsutil import atomic_dir, write_text_atomic
+from hsr_curate.fsutil import atomic_dir, check_writable
 
 SCORE_FILE = "score.json"
 
@@ -169,33 +170,57 @@ def _train_or_load(
     return res.model, pool, False
 
 
+def _content_key(d: Path) -> str:
+    """Hash of the bytes of ``d``'s files (except an earlier ``score.json``): which clustering was scored."""
+    h = hashlib.sha256()
+    for f in sorted(d.iterdir()):
+        if f.is_file() and f.name != SCORE_FILE:
+            h.update(f.name.encode() + b"\0" + hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()[:16]
+
+
+def scored_dir(skills_dir: str | Path) -> Path:
+    """Where ``score`` writes when no ``out`` is given: ``<skills>-scored`` beside the input."""
+    skills_dir = Path(skills_dir)
+    return skills_dir.with_name(skills_dir.name + "-scored")
+
+
 def run_score(
     prior: str | Path,
     skills_dir: str | Path,
     cfg: ScoreConfig,
+    out: str | Path | None = None,
+    overwrite: bool = False,
     show_progress: bool = True,
     mapping: str | None = None,
     success_key: str | None = None,
 ) -> dict:
-    """Score every skill and write the confidences into ``skills_dir/skills.json``; returns a summary.
+    """Score every skill of ``skills_dir`` (read only) and write a new, scored skills dir; returns a
+    summary.
+
+    ``out`` (default :func:`scored_dir`) is written atomically: every file of ``skills_dir``, with
+    ``confidence`` filled in ``skills.json``, plus ``score.json``, which records the input dir and
+    its content hash (``skills_key``) beside the finetune's ``cache_key``.
 
     Only episodes ``cluster`` gave a skill take part (so none without an instruction), and failed
     episodes (the mapping's success flag) are left out unless ``cfg.include_failures``: the BC loss
     of a failed demonstration says nothing about how learnable its skill is.
     """
     from hsr_curate.data import open_dataset
-    from hsr_curate.skills.skillset import EPISODE_SKILLS_FILE, SkillSet, update_confidence
+    from hsr_curate.skills.skillset import EPISODE_SKILLS_FILE, SkillSet
     from hsr_curate.train.data import load_frames
     from hsr_curate.train.trainer import per_frame_loss
 
     if cfg.policy != "bundled":
         raise HsrError(f"score --policy {cfg.policy}: only the bundled policy is supported for scoring")
     skills_dir = Path(skills_dir)
+    out = scored_dir(skills_dir) if out is None else Path(out)
     ss = SkillSet.load(skills_dir)
     ep_file = skills_dir / EPISODE_SKILLS_FILE
     if not ep_file.is_file():
         raise DataError(f"{ep_file}: not found (run `hsr-curate cluster` first)")
     src = open_dataset(prior, mapping=mapping, success_key=success_key)
+    check_writable(out, overwrite, inputs=[src.root, skills_dir])  # before the finetune, not after
     ss.check_source(src, ep_file)  # never score (and overwrite) another prior's skills
     skill_of = primary_skills(pd.read_parquet(ep_file))
     known = set(src.episodes["episode_index"].astype(int))
@@ -240,10 +265,11 @@ def run_score(
     lengths = src.episodes.set_index("episode_index")["length"].astype(int).to_dict()
     l_val, hor, n_val = aggregate(split, {int(e): float(v) for e, v in traj.items()}, lengths, ss.k)
     conf = confidence_scores(l_val, hor, n_val, cfg.alpha, cfg.beta)
-    update_confidence(skills_dir, conf)
     report = {
+        "out": str(out),
         "prior": str(src.root),
         "skills_dir": str(skills_dir),
+        "skills_key": _content_key(skills_dir),
         "config": cfg.model_dump(mode="json"),
         "cache_key": key,
         "reused_finetune": cached,
@@ -255,5 +281,10 @@ def run_score(
         "val_traj_loss": {str(int(e)): float(v) for e, v in traj.items()},
         "skills": [{"skill_index": s, "name": ss.names[s], **conf[s]} for s in range(ss.k)],
     }
-    write_text_atomic(skills_dir / SCORE_FILE, json.dumps(report, indent=2) + "\n")
+    with atomic_dir(out, overwrite=overwrite, inputs=[src.root, skills_dir]) as tmp:
+        for f in skills_dir.iterdir():  # the clustering's files travel with the scores
+            if f.is_file() and f.name != SCORE_FILE:
+                shutil.copy2(f, tmp / f.name)
+        ss.with_confidence(conf).save(tmp)
+        (tmp / SCORE_FILE).write_text(json.dumps(report, indent=2) + "\n")
     return report

@@ -13,44 +13,30 @@ from typing import Annotated
 
 import typer
 
+from hsr_curate.config import ClusterConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.data.mapping import split_keys
-from hsr_curate.scale.options import EngineOpt, RayAddressOpt, WorkersOpt, engine_overrides
+from hsr_curate.verbs._config_options import ENGINE_FLAGS, TEXT_ENGINE_EXCLUDED, config_options
 from hsr_curate.verbs._options import InstructionKeysOpt, MappingOpt
 
 
-def _k(value: str | None) -> int | str | None:
-    if value is None or value == "auto":
-        return value
-    try:
-        return int(value)
-    except ValueError as e:
-        raise typer.BadParameter(f"--k must be an integer or 'auto', got {value!r}") from e
-
-
+@config_options(
+    ClusterConfig, flags={"embedder.model": "--model", **ENGINE_FLAGS}, exclude=TEXT_ENGINE_EXCLUDED
+)
 def cluster(
     prior: Annotated[str, typer.Argument(help="Prior dataset (local LeRobot root or Hub repo id).")],
     out_dir: Annotated[Path, typer.Option("--out", help="Skills dir to write (skills.json, ...).")],
-    k: Annotated[str | None, typer.Option("--k", help="Number of skills, or 'auto' (silhouette).")] = None,
-    model: Annotated[str | None, typer.Option(help="Text embedder: name or local path.")] = None,
-    seed: Annotated[int | None, typer.Option(help="K-means seed.")] = None,
     materialize: Annotated[
         Path | None, typer.Option(help="Also write a copy of the prior with a per-frame skill_index.")
-    ] = None,
-    features: Annotated[str | None, typer.Option(help="skill (default) or plain (the paper's).")] = None,
-    weight_by_episodes: Annotated[
-        bool | None,
-        typer.Option("--weight-by-episodes/--no-weight-by-episodes", help="Weight K-means points."),
     ] = None,
     plot: Annotated[bool, typer.Option(help="Write skills_map.png (PCA of instruction features).")] = False,
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'cluster' section.")] = None,
     mapping: MappingOpt = None,
     instruction_keys: InstructionKeysOpt = None,
-    engine: EngineOpt = None,
-    workers: WorkersOpt = None,
-    ray_address: RayAddressOpt = None,
     overwrite: Annotated[bool, typer.Option(help="Replace existing outputs.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    *,
+    cfg: ClusterConfig,
 ) -> None:
     """Embed distinct instructions, K-means them into skills, name and describe each skill.
 
@@ -58,19 +44,8 @@ def cluster(
     the three language_instruction* columns); an episode's skill is decided by its variants.
     Episodes without an instruction are left out and counted.
     """
-    from hsr_curate.config import ClusterConfig, resolve
     from hsr_curate.skills.stage import run_cluster
 
-    cfg = resolve(
-        ClusterConfig,
-        config,
-        k=_k(k),
-        seed=seed,
-        features=features,
-        weight_by_episodes=weight_by_episodes,
-        **{"embedder.model": model},
-        **engine_overrides(engine, workers, ray_address, None),
-    )
     summary = run_cluster(
         prior, out_dir, cfg, overwrite=overwrite, materialize=materialize, plot=plot, mapping=mapping,
         instruction_keys=split_keys(instruction_keys),

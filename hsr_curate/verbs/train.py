@@ -14,9 +14,12 @@ from typing import Annotated
 
 import typer
 
+from hsr_curate.config import TrainConfig
 from hsr_curate.console import out, print_json
+from hsr_curate.verbs._config_options import config_options
 
 
+@config_options(TrainConfig)
 def train(
     target: Annotated[str, typer.Option("--target", help="Target demos (LeRobot dataset root or repo id).")],
     out_dir: Annotated[
@@ -26,60 +29,15 @@ def train(
         Path | None,
         typer.Option("--retrieved", help="Retrieval output dir (d_lang/, d_rerank/); optional for bc."),
     ] = None,
-    mode: Annotated[str | None, typer.Option(help="two-stage (default), cotrain or bc.")] = None,
-    pretrain_steps: Annotated[
-        int | None, typer.Option(help="Steps of stage 1 (and part of the total).")
-    ] = None,
-    finetune_steps: Annotated[
-        int | None, typer.Option(help="Steps of stage 2 (and part of the total).")
-    ] = None,
-    pretrain_on: Annotated[
-        str | None, typer.Option(help="two-stage stage 1: lang (D_lang, default) or rerank (D_rerank).")
-    ] = None,
-    finetune_on: Annotated[
-        str | None, typer.Option(help="two-stage stage 2: target+rerank (default), target+lang or target.")
-    ] = None,
-    target_ratio: Annotated[
-        float | None, typer.Option(help="Share of each batch drawn from the target.")
-    ] = None,
-    batch_size: Annotated[int | None, typer.Option(help="Batch size.")] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed (init, sampling, augmentation).")] = None,
-    policy: Annotated[
-        str | None, typer.Option(help="bundled (default), lerobot:act, lerobot:diffusion, lerobot:smolvla.")
-    ] = None,
-    pretrained: Annotated[str | None, typer.Option(help="Checkpoint dir to start from.")] = None,
-    encoder: Annotated[
-        str | None, typer.Option(help="Bundled image encoder: film or spatial_softmax (new runs only).")
-    ] = None,
-    obs: Annotated[
-        str | None,
-        typer.Option(
-            help="Bundled policy inputs: image (cameras + state; the GPU path) or lowdim "
-            "(state + observation.environment_state; fast on a CPU)."
-        ),
-    ] = None,
-    retrieved_task: Annotated[
-        str | None,
-        typer.Option(
-            help="Retrieved frames trained beside the target: as the target task ('target'), with "
-            "their own instructions ('own'), or auto (target for a single-task target)."
-        ),
-    ] = None,
-    save_every: Annotated[int | None, typer.Option(help="Checkpoint every N steps.")] = None,
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'train' section.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing run dir / unfinished run.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    *,
+    cfg: TrainConfig,
 ) -> None:
     """Train the bundled policy (or a lerobot one) and write a checkpoint the sim can evaluate."""
-    from hsr_curate.config import TrainConfig, resolve
     from hsr_curate.train.two_stage import train as run_train
 
-    cfg = resolve(
-        TrainConfig, config, mode=mode, pretrain_steps=pretrain_steps, finetune_steps=finetune_steps,
-        pretrain_on=pretrain_on, finetune_on=finetune_on, target_ratio=target_ratio, batch_size=batch_size,
-        seed=seed, policy=policy, pretrained=pretrained, save_every=save_every, encoder=encoder, obs=obs,
-        retrieved_task=retrieved_task,
-    )  # fmt: skip
     result = run_train(target, retrieved, cfg, out_dir, overwrite=overwrite, show_progress=not json_)
     if json_:
         print_json(result.to_json())

@@ -71,6 +71,7 @@ def test_score_refuses_skills_of_another_prior(data, tmp_path):
     assert res.exit_code == 2
     _one_error_line(res.stderr, "source.fingerprint", "skills.json")
     assert (skills / "skills.json").read_bytes() == before and not (skills / "score.json").exists()
+    assert not (tmp_path / "skills-scored").exists()
 
 
 # ---- item 8: train applies retrieve's fps check --------------------------------------------------

@@ -161,24 +161,25 @@ def test_every_verb_exits_130_on_interrupt(monkeypatch, tmp_path, verb, existing
 
 
 def test_score_interrupted_keeps_skills_json(monkeypatch, tmp_path):
-    """score updates skills.json in place (atomically): an interrupt leaves it as it was."""
+    """score writes a new skills dir (atomically): an interrupt leaves the input and an old output."""
     import hsr_curate.skills.confidence as conf
-    from hsr_curate.fsutil import atomic_file
+    from hsr_curate.fsutil import atomic_dir
 
-    skills = tmp_path / "skills"
-    skills.mkdir()
-    (skills / "skills.json").write_text("{}")
+    skills, scored = tmp_path / "skills", tmp_path / "scored"
+    for d in (skills, scored):
+        d.mkdir()
+        (d / "skills.json").write_text("{}")
 
-    def stage(prior, skills_dir, cfg, show_progress=True, **kw):
-        with atomic_file(Path(skills_dir) / "skills.json") as tmp:
-            tmp.write_text('{"half": true}')
+    def stage(prior, skills_dir, cfg, out=None, overwrite=False, **kw):
+        with atomic_dir(out, overwrite=overwrite) as tmp:
+            (tmp / "skills.json").write_text('{"half": true}')
             raise KeyboardInterrupt
 
     monkeypatch.setattr(conf, "run_score", stage)
-    res = invoke("score", str(tmp_path), "--skills", str(skills))
+    res = invoke("score", str(tmp_path), "--skills", str(skills), "--out", str(scored), "--overwrite")
     assert res.exit_code == 130
-    assert (
-        res.stderr.strip().splitlines()[-1] == f"interrupted; kept the old output ({skills / 'skills.json'})"
-    )
-    assert (skills / "skills.json").read_text() == "{}"
-    assert sorted(p.name for p in skills.iterdir()) == ["skills.json"]
+    assert res.stderr.strip().splitlines()[-1] == f"interrupted; kept the old output ({scored})"
+    for d in (skills, scored):
+        assert (d / "skills.json").read_text() == "{}" and sorted(p.name for p in d.iterdir()) == [
+            "skills.json"
+        ]

@@ -23,9 +23,15 @@ def pipeline(sim_prior: Path, sim_targets: Path, tmp_path_factory) -> dict:
     from hsr_curate.skills.stage import run_cluster
 
     root = tmp_path_factory.mktemp("report_pipeline")
-    skills = root / "skills"
-    run_cluster(sim_prior, skills, ClusterConfig())
-    run_score(sim_prior, skills, ScoreConfig(steps=30, use_images=False), show_progress=False)
+    run_cluster(sim_prior, root / "clustered", ClusterConfig())
+    skills = root / "skills"  # score writes the scored skills dir that plan and report read
+    run_score(
+        sim_prior,
+        root / "clustered",
+        ScoreConfig(steps=30, use_images=False),
+        out=skills,
+        show_progress=False,
+    )
     plan = write_plan(plan_instruction(TASK, PlanConfig(), SkillSet.load(skills)), root / "PLAN.json")
     runs = {}
     for method in ("hsr", "language", "br"):

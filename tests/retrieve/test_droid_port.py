@@ -184,7 +184,7 @@ def test_score_leaves_out_failures_and_unlabelled_episodes(run):
         "failed_excluded": 2,
     }  # fmt: skip
     used = set(rep["val_episodes"]) | set(
-        json.loads((run["skills"] / "score.json").read_text())["val_episodes"]
+        json.loads((Path(rep["out"]) / "score.json").read_text())["val_episodes"]
     )
     assert not used & (FAILED | NO_INSTRUCTION) and rep["n_train"] + rep["n_val"] == 19
 
