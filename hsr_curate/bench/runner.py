@@ -143,11 +143,12 @@ class Bench:
             self.prior_key, ccfg.model_dump(mode="json"), scfg.model_dump(mode="json")
         )
 
-        def build(p: Path) -> None:
+        def build(p: Path) -> None:  # p: the scored skills dir; the clustering is its input, beside it
             _log("clustering the prior's instructions into skills")
-            run_cluster(self.prior, p, ccfg)
+            clustered = p.with_name(p.name + "-clustered")
+            run_cluster(self.prior, clustered, ccfg, overwrite=True)
             _log(f"scoring skill confidence C(s) ({scfg.steps} steps, {scfg.obs} policy)")
-            run_score(self.prior, p, scfg, show_progress=False)
+            run_score(self.prior, clustered, scfg, out=p, show_progress=False)
 
         with self.timings.timed("cluster+score"):
             CachedStep(self.skills_dir, self.skills_key).run(build)

@@ -227,6 +227,8 @@ def config_options(
 def _names(annotation: Any) -> list[str]:
     """The option names a verb's own ``Annotated[..., typer.Option("--x")]`` parameter declares."""
     for meta in getattr(annotation, "__metadata__", ()):
-        decls = getattr(meta, "param_decls", None) or ()
-        return [n for d in decls for n in d.split("/")]
+        # inside Annotated, Typer reads the first positional (``default``) as a declaration too
+        first = [meta.default] if isinstance(getattr(meta, "default", None), str) else []
+        decls = [*first, *(getattr(meta, "param_decls", None) or ())]
+        return [n for d in decls for n in d.split("/") if n.startswith("-")]
     return []

@@ -16,25 +16,20 @@ from typing import Annotated
 
 import typer
 
+from hsr_curate.config import PlanConfig
 from hsr_curate.console import out, print_json
+from hsr_curate.verbs._config_options import config_options
 
 
+@config_options(PlanConfig, exclude={"embedder": "plan embeds with the embedder the skills were made with"})
 def plan(
     instruction: Annotated[str, typer.Argument(help="The target task instruction.")],
     out_file: Annotated[
         Path | None, typer.Option("--out", help="PLAN.json to write (optional with --check).")
     ] = None,
     skills: Annotated[Path | None, typer.Option(help="Skills dir from `hsr-curate cluster`.")] = None,
-    planner: Annotated[str | None, typer.Option(help="rules (default), openai or local.")] = None,
-    candidates: Annotated[int | None, typer.Option(help="Candidate plans to propose.")] = None,
-    mode: Annotated[str | None, typer.Option(help="llm, llm+skills or hsr (default).")] = None,
     human_plan: Annotated[
         Path | None, typer.Option(help="JSON/YAML list of subtasks to use instead.")
-    ] = None,
-    base_url: Annotated[str | None, typer.Option(help="OpenAI-compatible base URL (…/v1).")] = None,
-    model: Annotated[str | None, typer.Option(help="LLM name (openai) or local model path (local).")] = None,
-    min_skill_similarity: Annotated[
-        float | None, typer.Option(help="Flag subtasks whose nearest skill is below this similarity.")
     ] = None,
     check: Annotated[
         bool, typer.Option("--check", help="Exit 1 when the plan check flags anything.")
@@ -42,24 +37,15 @@ def plan(
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'plan' section.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing PLAN.json.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    *,
+    cfg: PlanConfig,
 ) -> None:
     """Propose candidate plans, map subtasks to skills, score them and write PLAN.json."""
-    from hsr_curate.config import PlanConfig, resolve
     from hsr_curate.errors import CheckFailed, HsrError
     from hsr_curate.fsutil import check_writable
     from hsr_curate.plan.stage import plan_instruction, read_human_plan, write_plan
     from hsr_curate.skills.skillset import SkillSet
 
-    cfg = resolve(
-        PlanConfig,
-        config,
-        planner=planner,
-        candidates=candidates,
-        mode=mode,
-        base_url=base_url,
-        model=model,
-        min_skill_similarity=min_skill_similarity,
-    )
     if out_file is None and not check:
         raise HsrError("plan: --out PLAN.json is required (or pass --check to only check the plan)")
     if out_file is not None:

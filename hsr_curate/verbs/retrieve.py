@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from hsr_curate.config import RetrieveConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.data.mapping import split_keys
 from hsr_curate.retrieve.outputs import pool_line
@@ -18,11 +19,11 @@ from hsr_curate.scale.options import (
     WorkersOpt,
     engine_overrides,
 )
-from hsr_curate.verbs._options import IncludeFailuresOpt, InstructionKeysOpt, SuccessKeyOpt
+from hsr_curate.verbs._config_options import ENGINE_FLAGS, config_options
+from hsr_curate.verbs._options import InstructionKeysOpt, SuccessKeyOpt
 
-METHOD_HELP = "hsr | random | all | language | br | iwr | strap | flow"
 
-
+@config_options(RetrieveConfig, flags={"vision.camera": "--camera", **ENGINE_FLAGS})
 def retrieve(
     prior: Annotated[str, typer.Option("--prior", help="Prior dataset: local root or Hub repo id.")],
     target: Annotated[str, typer.Option("--target", help="Target demos (LeRobot dataset).")],
@@ -30,97 +31,31 @@ def retrieve(
     plan: Annotated[
         Path | None, typer.Option("--plan", help="PLAN.json (or a directory of <task-slug>/PLAN.json).")
     ] = None,
-    method: Annotated[str | None, typer.Option("--method", help=METHOD_HELP)] = None,
     target_task: Annotated[
         str | None, typer.Option("--target-task", help="Use the target episodes with this instruction.")
     ] = None,
     all_tasks: Annotated[
         bool, typer.Option("--all-tasks", help="One OUT/<task-slug>/ per target task.")
     ] = False,
-    top_episodes: Annotated[
-        float | None, typer.Option("--top-episodes", help="M: fraction (<=1) or count (>1) per subtask.")
-    ] = None,
-    keep_frames: Annotated[
-        float | None, typer.Option("--keep-frames", help="F: fraction of D_lang frames kept by rerank.")
-    ] = None,
-    budget: Annotated[
-        str | None,
-        typer.Option(
-            "--budget",
-            help="br/iwr/strap/flow: paper (each paper's rule, default) | rerank (HSR's |D_rerank|) | "
-            "matched (HSR's |D_lang| + |D_rerank|).",
-        ),
-    ] = None,
-    budget_frames: Annotated[
-        int | None,
-        typer.Option("--budget-frames", help="br/iwr/strap/flow: this many frames (overrides --budget)."),
-    ] = None,
-    strap_features: Annotated[
-        str | None,
-        typer.Option(
-            "--strap-features", help="strap: vae (behaviour latents, default) | images (image VAE)."
-        ),
-    ] = None,
-    camera: Annotated[
-        str | None,
-        typer.Option(
-            "--camera", help="flow / strap images: camera (images.image or a dataset key; default: first)."
-        ),
-    ] = None,
-    seed: Annotated[int | None, typer.Option("--seed")] = None,
-    no_copy: Annotated[bool, typer.Option("--no-copy", help="Write only the manifest and summary.")] = False,
-    no_decompose: Annotated[
-        bool, typer.Option("--no-decompose", help="Query with the full instruction.")
-    ] = False,
     skills: Annotated[
         Path | None, typer.Option("--skills", help="Skills dir (default: the plan's skills_dir).")
     ] = None,
-    no_skill_gate: Annotated[
-        bool, typer.Option("--no-skill-gate", help="Rank subtasks over all episodes, not their skill's.")
-    ] = False,
-    no_rerank: Annotated[bool, typer.Option("--no-rerank", help="Stop after the language stage.")] = False,
     mapping: Annotated[
         str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
     ] = None,
     instruction_keys: InstructionKeysOpt = None,
     success_key: SuccessKeyOpt = None,
-    include_failures: IncludeFailuresOpt = False,
     revision: Annotated[str | None, typer.Option("--revision", help="Hub revision of the prior.")] = None,
     config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'retrieve').")] = None,
-    engine: EngineOpt = None,
-    workers: WorkersOpt = None,
-    ray_address: RayAddressOpt = None,
-    shard_frames: ShardFramesOpt = None,
-    remote_base: RemoteBaseOpt = None,
-    features: Annotated[
-        Path | None, typer.Option("--features", help="Latent store (from `encode --features`) to reuse.")
-    ] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it exists.")] = False,
     report: Annotated[bool, typer.Option("--report", help="Also write the retrieved-data report.")] = False,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    *,
+    cfg: RetrieveConfig,
 ) -> None:
     """Retrieve the slice of PRIOR that helps TARGET: d_lang/, d_rerank/, manifest.parquet, retrieval.json."""
-    from hsr_curate.config import RetrieveConfig, resolve
     from hsr_curate.retrieve.pipeline import retrieve as run
 
-    cfg = resolve(
-        RetrieveConfig,
-        config,
-        method=method,
-        top_episodes=top_episodes,
-        keep_frames=keep_frames,
-        budget=budget,
-        budget_frames=budget_frames,
-        strap_features=strap_features,
-        **{"vision.camera": camera},
-        seed=seed,
-        no_copy=no_copy or None,
-        decompose=False if no_decompose else None,
-        rerank=False if no_rerank else None,
-        skill_gate=False if no_skill_gate else None,
-        include_failures=include_failures or None,
-        **engine_overrides(engine, workers, ray_address, shard_frames, remote_base, features),
-    )
     res = run(
         prior,
         target,
