@@ -68,9 +68,20 @@ def pipeline(work: Path, prior: Path, score_steps: int, methods: list[str], tag:
         )
     skills, plan = work / f"skills{tag}", work / f"PLAN{tag}.json"
     extra = ["--config", str(work / "fast.yaml")] if tag else []
-    if not (skills / "skills.json").exists():
-        sh("cluster", str(prior), "--k", "10", "--out", str(skills))
-        sh("score", str(prior), "--skills", str(skills), "--steps", str(score_steps), *extra)
+    if not (skills / "skills.json").exists():  # skills: score's output; the clustering beside it
+        clustered = work / f"skills{tag}-clustered"
+        sh("cluster", str(prior), "--k", "10", "--out", str(clustered), "--overwrite")
+        sh(
+            "score",
+            str(prior),
+            "--skills",
+            str(clustered),
+            "--out",
+            str(skills),
+            "--steps",
+            str(score_steps),
+            *extra,
+        )
     if not plan.exists():
         sh("plan", INSTRUCTION, "--skills", str(skills), "--out", str(plan))
     outs = []

@@ -31,10 +31,9 @@ SMALL = {"--episodes-per-task": "1", "--episodes": "1", "--seeds": "0"}
 BUDGET = {
     ("sim", "generate"): {"--image-size": "32", "--workers": "2"},
     ("score",): {"--steps": "20"},
-    ("retrieve",): {"--config": "{tmp}/fast.yaml"},  # VAE epochs: the verb has no flag for it
+    ("retrieve",): {"--vae-epochs": "2"},
     ("train",): {"--pretrain-steps": "10", "--finetune-steps": "10", "--batch-size": "16"},
 }
-FAST_YAML = "retrieve:\n  vae_epochs: 2\n"
 
 
 def readme_commands() -> list[list[str]]:
@@ -76,7 +75,6 @@ def _env(tmp: Path) -> dict[str, str]:
 
 
 def _run_block(tmp: Path, small: dict[str, str], budget: dict) -> list[str]:
-    (tmp / "fast.yaml").write_text(FAST_YAML)
     env, outs = _env(tmp), []
     for args in readme_commands():
         cmd = sized(args, tmp, small, budget)
@@ -96,6 +94,7 @@ def test_readme_block_is_parsed():
 
 def _check_outputs(tmp: Path, outs: list[str]) -> None:
     made = ("data/prior/meta/info.json", "data/target/meta/hsr_sim.json", "skills/skills.json", "PLAN.json")
+    made += ("skills-scored/skills.json", "skills-scored/score.json")  # score's own output dir
     for p in made:
         assert (tmp / p).is_file(), p
     assert (tmp / "retrieved" / "retrieval.json").is_file()
