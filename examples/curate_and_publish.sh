@@ -35,8 +35,8 @@ print(next(t.instruction for t in get_suite('targets') if t.name == '$TARGET_NAM
 echo "target: $INSTRUCTION"
 
 "$HSR" cluster "$PRIOR" --out "$WORK/skills" --overwrite
-"$HSR" score "$PRIOR" --skills "$WORK/skills" --steps "$SCORE_STEPS"
-"$HSR" plan "$INSTRUCTION" --skills "$WORK/skills" --out "$WORK/PLAN.json" --overwrite
+"$HSR" score "$PRIOR" --skills "$WORK/skills" --steps "$SCORE_STEPS" --out "$WORK/skills-scored" --overwrite
+"$HSR" plan "$INSTRUCTION" --skills "$WORK/skills-scored" --out "$WORK/PLAN.json" --overwrite
 "$HSR" retrieve --prior "$PRIOR" --target "$TARGET" --plan "$WORK/PLAN.json" --target-task "$INSTRUCTION" \
   --out "$WORK/retrieval" --report --overwrite
 

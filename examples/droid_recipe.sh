@@ -43,8 +43,8 @@ fi
 
 "$HSR" info "$PRIOR" --mapping "$MAPPING"
 "$HSR" cluster "$PRIOR" --mapping "$MAPPING" --k "$K" --out "$WORK/skills" --overwrite
-"$HSR" score "$PRIOR" --skills "$WORK/skills" --mapping "$MAPPING" --steps "$SCORE_STEPS"
-"$HSR" plan "$TASK" --skills "$WORK/skills" --out "$WORK/PLAN.json" --overwrite
+"$HSR" score "$PRIOR" --skills "$WORK/skills" --mapping "$MAPPING" --steps "$SCORE_STEPS" --out "$WORK/skills-scored" --overwrite
+"$HSR" plan "$TASK" --skills "$WORK/skills-scored" --out "$WORK/PLAN.json" --overwrite
 "$HSR" retrieve --prior "$PRIOR" --target "$TARGET" --plan "$WORK/PLAN.json" --mapping "$MAPPING" \
   --out "$WORK/retrieved" --overwrite
 "$HSR" train --target "$TARGET" --retrieved "$WORK/retrieved" --policy "$POLICY" \
