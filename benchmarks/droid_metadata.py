@@ -196,8 +196,8 @@ def child_cluster(root: str, out: str, real: bool) -> dict:
     wall = time.perf_counter() - t0
     return {
         "timing_s": timings, "wall_s": round(wall, 2), "embed_s": round(emb.seconds, 2),
-        "embedded_strings": emb.strings, "real_embedder": real, "n_instructions": s["n_instructions"],
-        "episodes": s["episodes"], "peak_rss_mib": peak_rss_mib(),
+        "embedded_strings": emb.strings, "real_embedder": real, "n_instructions": s.n_instructions,
+        "episodes": s.episodes, "peak_rss_mib": peak_rss_mib(),
     }  # fmt: skip
 
 

@@ -6,6 +6,7 @@ one JSON document and progress bars/warnings go to stderr, so ``hsr-curate X --j
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from collections.abc import Iterable, Iterator
@@ -31,6 +32,8 @@ T = TypeVar("T")
 
 
 def _default(o: Any) -> Any:
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):  # a stage's typed result
+        return {f.name: getattr(o, f.name) for f in dataclasses.fields(o)}
     if isinstance(o, Path):
         return str(o)
     if isinstance(o, np.integer):
@@ -49,6 +52,8 @@ def dumps(obj: Any, indent: int | None = 2) -> str:
 
 
 def print_json(obj: Any) -> None:
+    """``--json``: one document on stdout. A stage's result dataclass prints field by field (Paths
+    as str), so the verb's JSON is the object the stage function returned."""
     sys.stdout.write(dumps(obj) + "\n")
     sys.stdout.flush()
 

@@ -19,7 +19,6 @@ alpha/beta costs only the loss evaluation.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import shutil
 from dataclasses import dataclass
@@ -30,10 +29,31 @@ import pandas as pd
 
 from hsr_curate.cache import cache_root, file_fingerprint, stable_hash
 from hsr_curate.config import ScoreConfig, TrainConfig
+from hsr_curate.console import dumps
 from hsr_curate.errors import DataError, HsrError
 from hsr_curate.fsutil import atomic_dir, check_writable
 
 SCORE_FILE = "score.json"
+
+
+@dataclass(frozen=True)
+class ScoreResult:
+    """What ``score`` wrote and measured: ``score.json`` holds exactly this, and so does ``--json``."""
+
+    out: Path  # the scored skills dir (skills.json with confidence, score.json)
+    prior: Path
+    skills_dir: Path  # the input skills dir (never modified)
+    skills_key: str  # content hash of the input skills dir: which clustering was scored
+    config: dict
+    cache_key: str  # the finetune's key (a re-run with the same data + training settings reuses it)
+    reused_finetune: bool
+    episodes: dict  # episodes left out (no skill, failed)
+    n_train: int
+    n_val: int
+    unvalidated_skills: list[int]
+    val_episodes: list[int]
+    val_traj_loss: dict[str, float]
+    skills: list[dict]  # per skill: skill_index, name and CONFIDENCE_KEYS (+ imputed)
 
 
 @dataclass
@@ -194,9 +214,9 @@ def run_score(
     show_progress: bool = True,
     mapping: str | None = None,
     success_key: str | None = None,
-) -> dict:
-    """Score every skill of ``skills_dir`` (read only) and write a new, scored skills dir; returns a
-    summary.
+) -> ScoreResult:
+    """Score every skill of ``skills_dir`` (read only) and write a new, scored skills dir; returns
+    what it wrote and measured.
 
     ``out`` (default :func:`scored_dir`) is written atomically: every file of ``skills_dir``, with
     ``confidence`` filled in ``skills.json``, plus ``score.json``, which records the input dir and
@@ -265,26 +285,26 @@ def run_score(
     lengths = src.episodes.set_index("episode_index")["length"].astype(int).to_dict()
     l_val, hor, n_val = aggregate(split, {int(e): float(v) for e, v in traj.items()}, lengths, ss.k)
     conf = confidence_scores(l_val, hor, n_val, cfg.alpha, cfg.beta)
-    report = {
-        "out": str(out),
-        "prior": str(src.root),
-        "skills_dir": str(skills_dir),
-        "skills_key": _content_key(skills_dir),
-        "config": cfg.model_dump(mode="json"),
-        "cache_key": key,
-        "reused_finetune": cached,
-        "episodes": episodes,
-        "n_train": len(split.train),
-        "n_val": len(split.val),
-        "unvalidated_skills": split.unvalidated,
-        "val_episodes": split.val,
-        "val_traj_loss": {str(int(e)): float(v) for e, v in traj.items()},
-        "skills": [{"skill_index": s, "name": ss.names[s], **conf[s]} for s in range(ss.k)],
-    }
+    report = ScoreResult(
+        out=out,
+        prior=Path(src.root),
+        skills_dir=skills_dir,
+        skills_key=_content_key(skills_dir),
+        config=cfg.model_dump(mode="json"),
+        cache_key=key,
+        reused_finetune=cached,
+        episodes=episodes,
+        n_train=len(split.train),
+        n_val=len(split.val),
+        unvalidated_skills=split.unvalidated,
+        val_episodes=split.val,
+        val_traj_loss={str(int(e)): float(v) for e, v in traj.items()},
+        skills=[{"skill_index": s, "name": ss.names[s], **conf[s]} for s in range(ss.k)],
+    )
     with atomic_dir(out, overwrite=overwrite, inputs=[src.root, skills_dir]) as tmp:
         for f in skills_dir.iterdir():  # the clustering's files travel with the scores
             if f.is_file() and f.name != SCORE_FILE:
                 shutil.copy2(f, tmp / f.name)
         ss.with_confidence(conf).save(tmp)
-        (tmp / SCORE_FILE).write_text(json.dumps(report, indent=2) + "\n")
+        (tmp / SCORE_FILE).write_text(dumps(report) + "\n")
     return report

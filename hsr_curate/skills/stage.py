@@ -7,6 +7,7 @@ copy with a per-frame ``skill_index`` instead.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,23 @@ from hsr_curate.fsutil import atomic_dir
 from hsr_curate.skills.cluster import Clustering, cluster_instructions, describe
 from hsr_curate.skills.features import FeatureSpec
 from hsr_curate.skills.skillset import EPISODE_SKILLS_FILE, SCHEMA_VERSION, SkillSet, prior_fingerprint
+
+
+@dataclass(frozen=True)
+class ClusterResult:
+    """What ``cluster`` wrote and found; ``--json`` prints it (hsr_curate.console.print_json)."""
+
+    out: Path  # the skills dir: skills.json, centroids.npy, episode_skills.parquet
+    k: int
+    features: str
+    n_instructions: int
+    n_episodes: int
+    episodes: dict  # with / without an instruction (skills.json ``episodes``)
+    k_selection: dict
+    skills: list[dict]  # skills.json's skills without their instruction lists
+    timing_s: dict = field(default_factory=dict)
+    plot: Path | None = None  # skills_map.png (--plot)
+    materialized: Path | None = None  # the prior's copy with skill_index (--materialize)
 
 
 def episode_table(episodes: pd.DataFrame, where: str) -> tuple[pd.DataFrame, dict]:
@@ -132,8 +150,8 @@ def run_cluster(
     instruction_keys: list[str] | None = None,
     timings: dict | None = None,
     embedder=None,
-) -> dict:
-    """The whole stage; returns the summary the verb prints (``timings``: seconds per step).
+) -> ClusterResult:
+    """The whole stage; returns what it wrote and found (``timings``: seconds per step).
 
     ``embedder`` replaces the engine's sharded embedder (benchmarks time the rest of the stage with
     a stand-in); anything with ``embed(texts) -> float32[n, d]`` and a ``name``.
@@ -184,21 +202,21 @@ def run_cluster(
 
             plot_skill_map(c, ss.names, tmp / "skills_map.png")
     timings["write_s"] = round(time.perf_counter() - t0, 3)
-    summary = {
-        "out": str(out),
-        "k": c.k,
-        "features": cfg.features,
-        "n_instructions": len(c.instructions),
-        "n_episodes": int(ss.data["n_episodes"]),
-        "episodes": ss.data["episodes"],
-        "k_selection": ss.data["k_selection"],
-        "skills": [{k: v for k, v in s.items() if k != "instructions"} for s in ss.skills],
-        "timing_s": timings,
-    }
-    if plot:
-        summary["plot"] = str(out / "skills_map.png")
+    made = None
     if materialize is not None:
         from hsr_curate.skills.materialize import materialize_skills
 
-        summary["materialized"] = str(materialize_skills(src, ep_sk, ss, materialize, overwrite=overwrite))
-    return summary
+        made = Path(materialize_skills(src, ep_sk, ss, materialize, overwrite=overwrite))
+    return ClusterResult(
+        out=out,
+        k=c.k,
+        features=cfg.features,
+        n_instructions=len(c.instructions),
+        n_episodes=int(ss.data["n_episodes"]),
+        episodes=ss.data["episodes"],
+        k_selection=ss.data["k_selection"],
+        skills=[{k: v for k, v in s.items() if k != "instructions"} for s in ss.skills],
+        timing_s=timings,
+        plot=out / "skills_map.png" if plot else None,
+        materialized=made,
+    )

@@ -9,7 +9,7 @@ or instruction counts once), so a skill with few episodes is not swallowed by a 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -18,6 +18,9 @@ from hsr_curate.console import out, print_json
 from hsr_curate.data.mapping import split_keys
 from hsr_curate.verbs._config_options import ENGINE_FLAGS, TEXT_ENGINE_EXCLUDED, config_options
 from hsr_curate.verbs._options import InstructionKeysOpt, MappingOpt
+
+if TYPE_CHECKING:
+    from hsr_curate.skills.stage import ClusterResult
 
 
 @config_options(
@@ -46,20 +49,20 @@ def cluster(
     """
     from hsr_curate.skills.stage import run_cluster
 
-    summary = run_cluster(
+    res = run_cluster(
         prior, out_dir, cfg, overwrite=overwrite, materialize=materialize, plot=plot, mapping=mapping,
         instruction_keys=split_keys(instruction_keys),
     )  # fmt: skip
     if json_:
-        print_json(summary)
+        print_json(res)
         return
-    _print_table(summary)
+    _print_table(res)
 
 
-def _print_table(summary: dict) -> None:
+def _print_table(summary: ClusterResult) -> None:
     from rich.table import Table
 
-    k, n, feats = summary["k"], summary["n_instructions"], summary["features"]
+    k, n, feats = summary.k, summary.n_instructions, summary.features
     t = Table(
         "id",
         "name",
@@ -71,7 +74,7 @@ def _print_table(summary: dict) -> None:
         "examples",
         title=f"{k} skills from {n} instructions ({feats} features)",
     )
-    for s in summary["skills"]:
+    for s in summary.skills:
         t.add_row(
             str(s["skill_index"]),
             s["name"],
@@ -83,22 +86,20 @@ def _print_table(summary: dict) -> None:
             "\n".join(e[:60] for e in s["examples"][:5]),
         )
     out.print(t)
-    e = summary["episodes"]
+    e = summary.episodes
     if e["without_instruction"]:
         out.print(
             f"left out {e['without_instruction']} of {e['episodes']} episodes without an instruction "
             f"(e.g. {e['without_instruction_examples']}); clustered {e['with_instruction']}"
         )
-    tm = summary["timing_s"]
+    tm = summary.timing_s
     out.print("time: " + ", ".join(f"{k.removesuffix('_s')} {v:.1f} s" for k, v in tm.items()))
-    curve = summary["k_selection"].get("curve")
+    curve = summary.k_selection.get("curve")
     if curve:
         out.print("silhouette by K: " + ", ".join(f"{c['k']}: {c['silhouette']:.3f}" for c in curve))
-    out.print(
-        f"wrote {summary['out']}" + (f" and {summary['materialized']}" if "materialized" in summary else "")
-    )
-    if "plot" in summary:
-        out.print(f"map: {summary['plot']}")
+    out.print(f"wrote {summary.out}" + (f" and {summary.materialized}" if summary.materialized else ""))
+    if summary.plot is not None:
+        out.print(f"map: {summary.plot}")
 
 
 def register(app: typer.Typer) -> None:

@@ -53,16 +53,16 @@ def score(
     from rich.table import Table
 
     t = Table("id", "name", "n_val", "L_val", "H", "L~", "H~", "C", title="skill confidence")
-    for s in report["skills"]:
+    for s in report.skills:
         flag = " (imputed)" if s["imputed"] else ""
         t.add_row(
             str(s["skill_index"]), s["name"], str(s["n_val"]), f"{s['L_val']:.4f}{flag}", f"{s['H']:.1f}",
             f"{s['L_norm']:.3f}", f"{s['H_norm']:.3f}", f"{s['C']:.3f}",
         )  # fmt: skip
     out.print(t)
-    reused = " (reused cached finetune)" if report["reused_finetune"] else ""
-    out.print(f"{report['n_train']} train / {report['n_val']} val episodes{reused}; wrote {report['out']}")
-    e = report["episodes"]
+    reused = " (reused cached finetune)" if report.reused_finetune else ""
+    out.print(f"{report.n_train} train / {report.n_val} val episodes{reused}; wrote {report.out}")
+    e = report.episodes
     left = [f"{e['without_skill']} without an instruction"]
     if e["success_key"]:
         left.append(f"{e['failed_excluded']} failed ({e['success_key']})")

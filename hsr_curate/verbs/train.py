@@ -40,7 +40,7 @@ def train(
 
     result = run_train(target, retrieved, cfg, out_dir, overwrite=overwrite, show_progress=not json_)
     if json_:
-        print_json(result.to_json())
+        print_json(result)
         return
     for st in result.stages:
         parts = ", ".join(f"{n} ({v['weight']:g}, {v['frames']} frames)" for n, v in st["datasets"].items())

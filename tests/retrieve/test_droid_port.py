@@ -179,14 +179,12 @@ def test_score_leaves_out_failures_and_unlabelled_episodes(run):
     rep = run_score(
         run["prior"], run["skills"], ScoreConfig(steps=4, batch_size=8, use_images=False), show_progress=False
     )
-    assert rep["episodes"] == {
+    assert rep.episodes == {
         "episodes": 24, "without_skill": 3, "failed": 2, "success_key": "is_episode_successful",
         "failed_excluded": 2,
     }  # fmt: skip
-    used = set(rep["val_episodes"]) | set(
-        json.loads((Path(rep["out"]) / "score.json").read_text())["val_episodes"]
-    )
-    assert not used & (FAILED | NO_INSTRUCTION) and rep["n_train"] + rep["n_val"] == 19
+    used = set(rep.val_episodes) | set(json.loads((Path(rep.out) / "score.json").read_text())["val_episodes"])
+    assert not used & (FAILED | NO_INSTRUCTION) and rep.n_train + rep.n_val == 19
 
 
 def test_info_without_local_data_files_reports_the_labels_unread(droid_port, tmp_path):

@@ -1,8 +1,10 @@
 import json
+from dataclasses import fields
 
 import pytest
 
 from hsr_curate.cli import main
+from hsr_curate.skills.stage import ClusterResult
 
 
 def _run(capsys, args):
@@ -17,6 +19,8 @@ def test_cluster_json_and_overwrite(capsys, tmp_path, small_prior, monkeypatch, 
     out = tmp_path / "skills"
     main(["cluster", str(small_prior), "--k", "10", "--out", str(out), "--json"])
     summary = json.loads(capsys.readouterr().out)
+    assert list(summary) == [f.name for f in fields(ClusterResult)]  # --json is the stage's result
+    assert summary["out"] == str(out) and summary["plot"] is None and summary["materialized"] is None
     assert summary["k"] == 10 and len(summary["skills"]) == 10
     assert all(len(s["examples"]) <= 5 for s in summary["skills"])
     code, _, err = _run(capsys, ["cluster", str(small_prior), "--k", "10", "--out", str(out)])
@@ -42,7 +46,7 @@ def test_materialize_writes_a_copy(tmp_path, small_prior):
 
     before = sorted(p.name for p in (small_prior / "meta").iterdir())
     s = run_cluster(small_prior, tmp_path / "sk", ClusterConfig(k=8), materialize=tmp_path / "mat")
-    src = open_dataset(s["materialized"])
+    src = open_dataset(s.materialized)
     assert src.features["skill_index"]["dtype"] == "int64"
     assert (src.root / "meta" / "skills.json").exists() and "skill_index" in (
         src.root / "README.md"

@@ -5,13 +5,20 @@ from __future__ import annotations
 import json
 import math
 import os
+from dataclasses import fields
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from hsr_curate.errors import HsrError
-from hsr_curate.skills.confidence import aggregate, confidence_scores, primary_skills, split_by_skill
+from hsr_curate.skills.confidence import (
+    ScoreResult,
+    aggregate,
+    confidence_scores,
+    primary_skills,
+    split_by_skill,
+)
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -103,36 +110,36 @@ def test_score_end_to_end(scored_prior, tmp_path, monkeypatch):
     cfg = ScoreConfig(steps=6, batch_size=8, use_images=False)
     before = {f.name: f.read_bytes() for f in skills.iterdir()}
     rep = run_score(scored_prior, skills, cfg, show_progress=False)
-    assert rep["n_val"] == 3 and rep["unvalidated_skills"] == [3] and not rep["reused_finetune"]
+    assert rep.n_val == 3 and rep.unvalidated_skills == [3] and not rep.reused_finetune
     out = tmp_path / "skills-scored"  # the default: a new dir beside the input, which is left as it was
-    assert rep["out"] == str(out) and {f.name: f.read_bytes() for f in skills.iterdir()} == before
+    assert rep.out == out and {f.name: f.read_bytes() for f in skills.iterdir()} == before
     assert {f.name for f in out.iterdir()} == {*before, "score.json"}
     ss = SkillSet.load(out)
     assert ss.scored and not SkillSet.load(skills).scored
-    by = {s["skill_index"]: s for s in rep["skills"]}
+    by = {s["skill_index"]: s for s in rep.skills}
     assert by[3]["imputed"] and by[3]["n_val"] == 0 and by[3]["H"] == 11  # episode 3 is 11 frames long
     assert by[3]["L_val"] == max(by[k]["L_val"] for k in range(3))
     lengths = [8, 9, 10, 11, 12, 13, 14]
     for k in range(3):
-        (v,) = [e for e in rep["val_episodes"] if e % 4 == k]
+        (v,) = [e for e in rep.val_episodes if e % 4 == k]
         assert by[k]["n_val"] == 1 and by[k]["H"] == lengths[v]
-        assert by[k]["L_val"] == pytest.approx(rep["val_traj_loss"][str(v)])
+        assert by[k]["L_val"] == pytest.approx(rep.val_traj_loss[str(v)])
     expect = confidence_scores(
         {k: by[k]["L_val"] for k in range(4)}, {k: by[k]["H"] for k in range(4)}, {}, 0.6, 0.8
     )
     for k in range(4):
         assert ss.confidence(k) == pytest.approx(expect[k]["C"]) and 0 < ss.confidence(k) <= 1
     doc = json.loads((out / "score.json").read_text())
-    assert doc["cache_key"] == rep["cache_key"] and doc["skills_key"] == rep["skills_key"]
+    assert doc["cache_key"] == rep.cache_key and doc["skills_key"] == rep.skills_key
     with pytest.raises(HsrError, match="exists"):  # an existing output is not replaced silently
         run_score(scored_prior, skills, cfg, show_progress=False)
     # same data + training config: the finetune is reused and the losses are identical; alpha only reweights
     again = run_score(
         scored_prior, skills, cfg.model_copy(update={"alpha": 2.0}), out=tmp_path / "a2", show_progress=False
     )
-    assert again["reused_finetune"] and again["cache_key"] == rep["cache_key"]
-    assert again["skills_key"] == rep["skills_key"]  # the same clustering was scored
-    assert [s["L_val"] for s in again["skills"]] == [s["L_val"] for s in rep["skills"]]
+    assert again.reused_finetune and again.cache_key == rep.cache_key
+    assert again.skills_key == rep.skills_key  # the same clustering was scored
+    assert [s["L_val"] for s in again.skills] == [s["L_val"] for s in rep.skills]
 
 
 def test_score_verb_json(scored_prior, tmp_path, monkeypatch):
@@ -160,6 +167,8 @@ def test_score_verb_json(scored_prior, tmp_path, monkeypatch):
     doc = json.loads(res.stdout)
     assert doc["config"]["beta"] == 0.5 and len(doc["skills"]) == 4
     assert doc["out"] == str(tmp_path / "skills-scored") and (tmp_path / "skills-scored/score.json").is_file()
+    assert list(doc) == [f.name for f in fields(ScoreResult)]  # --json is the stage's result ...
+    assert json.loads((tmp_path / "skills-scored/score.json").read_text()) == doc  # ... and score.json
     res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "mine"), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["out"] == str(tmp_path / "mine")
