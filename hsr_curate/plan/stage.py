@@ -11,6 +11,7 @@ Score = S_sem · Π C), and a human plan read from a file.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from hsr_curate.cache import stable_hash
@@ -25,6 +26,30 @@ from hsr_curate.plan.rules import RulesPlanner
 from hsr_curate.plan.scoring import MODES, score_plans
 
 SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """What ``plan`` wrote: PLAN.json's fields (``document()``) and where it went (``out``; None
+    under ``--check`` alone). ``--json`` prints ``document()``: exactly PLAN.json, as before."""
+
+    out: Path | None
+    schema_version: int
+    instruction: str
+    chosen: dict
+    candidates: list[dict]
+    planner: str
+    model: str | None
+    prompt_hash: str
+    mode: str
+    unscored_skills: bool
+    skills_dir: str | None
+    rejected: list[dict]
+    warnings: list[str]
+
+    def document(self) -> dict:
+        """The PLAN.json document (every field but ``out``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "out"}
 
 
 def make_planner(cfg: PlanConfig, skillset=None) -> Planner:
@@ -115,6 +140,29 @@ def plan_instruction(
         "rejected": rejected,
         "warnings": warnings,
     }
+
+
+def run_plan(
+    instruction: str,
+    cfg: PlanConfig,
+    skills: str | Path | None = None,
+    human_plan: str | Path | None = None,
+    out: str | Path | None = None,
+    overwrite: bool = False,
+) -> PlanResult:
+    """The whole stage: plan ``instruction`` over the skills dir (or a human plan file) and write
+    PLAN.json to ``out`` when given (checked writable before any planning)."""
+    from hsr_curate.skills.skillset import SkillSet
+
+    out = Path(out) if out is not None else None
+    if out is not None:
+        check_writable(out, overwrite, inputs=[skills])
+    ss = SkillSet.load(skills) if skills is not None else None
+    human = read_human_plan(human_plan) if human_plan is not None else None
+    doc = plan_instruction(instruction, cfg, ss, human_plan=human)
+    if out is not None:
+        write_plan(doc, out, overwrite=overwrite)
+    return PlanResult(out=out, **doc)
 
 
 def write_plan(doc: dict, out: str | Path, overwrite: bool = False) -> Path:

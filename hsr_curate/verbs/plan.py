@@ -42,20 +42,13 @@ def plan(
 ) -> None:
     """Propose candidate plans, map subtasks to skills, score them and write PLAN.json."""
     from hsr_curate.errors import CheckFailed, HsrError
-    from hsr_curate.fsutil import check_writable
-    from hsr_curate.plan.stage import plan_instruction, read_human_plan, write_plan
-    from hsr_curate.skills.skillset import SkillSet
+    from hsr_curate.plan.stage import run_plan
 
     if out_file is None and not check:
         raise HsrError("plan: --out PLAN.json is required (or pass --check to only check the plan)")
-    if out_file is not None:
-        check_writable(out_file, overwrite, inputs=[skills])
-    ss = SkillSet.load(skills) if skills is not None else None
-    human = read_human_plan(human_plan) if human_plan is not None else None
-    doc = plan_instruction(instruction, cfg, ss, human_plan=human)
-    if out_file is not None:
-        write_plan(doc, out_file, overwrite=overwrite)
-    if json_:
+    res = run_plan(instruction, cfg, skills, human_plan, out_file, overwrite=overwrite)
+    doc = res.document()
+    if json_:  # the PLAN.json document itself (tests/plan: --json == PLAN.json), without ``out``
         print_json(doc)
     else:
         _print(doc, out_file)

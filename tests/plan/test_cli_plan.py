@@ -1,8 +1,10 @@
 import json
+from dataclasses import fields
 
 import pytest
 
 from hsr_curate.cli import main
+from hsr_curate.plan.stage import PlanResult
 
 
 def _plan(capsys, *args):
@@ -21,6 +23,9 @@ def test_rules_plan_json_contract(capsys, tmp_path, skills_dir):
         str(out),
     )
     assert set(doc) >= {"chosen", "candidates", "planner", "model", "prompt_hash", "mode", "unscored_skills"}
+    # --json is the stage's PlanResult.document(): PLAN.json, every field of the result but ``out``
+    assert list(doc) == [f.name for f in fields(PlanResult) if f.name != "out"]
+    assert doc == json.loads(out.read_text())
     assert doc["planner"] == "rules" and doc["mode"] == "hsr" and doc["unscored_skills"] is True
     assert doc["chosen"] == doc["candidates"][0]
     st = doc["chosen"]["subtasks"]
