@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from hsr_curate.config import RetrieveConfig
@@ -68,6 +69,15 @@ def method_parameters(cfg: RetrieveConfig) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class RetrieveResult:
+    """What ``retrieve`` wrote; ``--json`` prints it (hsr_curate.console.print_json)."""
+
+    out: Path
+    tasks: list[dict]  # per target task: its retrieval.json summary plus ``dir`` (where it went)
+    report: dict | None = None  # the retrieved-data report, when the verb wrote one (--report)
+
+
 def retrieve(
     prior: str | Path,
     target: str | Path,
@@ -82,7 +92,7 @@ def retrieve(
     skills: Path | None = None,
     instruction_keys: list[str] | None = None,
     success_key: str | None = None,
-) -> dict:
+) -> RetrieveResult:
     """Run ``cfg.method`` and write OUT (one ``OUT/<task-slug>/`` per task with ``all_tasks``).
 
     ``instruction_keys`` / ``success_key`` override the mapping's for the prior (variants ranked by
@@ -133,7 +143,7 @@ def retrieve(
             final = summ["stages"][summ["final_stage"]]
             info(f"{method.name} '{task}': {final['frames']} frames from {final['episodes']} prior episodes")
             results.append({**summ, "dir": str(out / dest.relative_to(tmp)) if dest != tmp else str(out)})
-    return {"out": str(out), "tasks": results}
+    return RetrieveResult(out=out, tasks=results)
 
 
 def _dumps(obj) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Annotated
 
@@ -74,11 +75,12 @@ def retrieve(
     if report:
         from hsr_curate.report import Inputs, build_report
 
-        res["report"] = build_report([out_dir], out_dir / "report", Inputs(skills=skills, mapping=mapping))
+        built = build_report([out_dir], out_dir / "report", Inputs(skills=skills, mapping=mapping))
+        res = dataclasses.replace(res, report=built)
     if json_:
         print_json(res)
         return
-    for t in res["tasks"]:
+    for t in res.tasks:
         stages = ", ".join(
             f"{s['dir']}: {s['frames']} frames / {s['episodes']} episodes "
             f"({100 * s['prior_fraction']:.1f}% of prior)"
@@ -87,7 +89,7 @@ def retrieve(
         out.print(f"[bold]{t['method']}[/bold] '{t['target']['task']}' → {t['dir']}  {stages}")
         out.print(f"  {pool_line(t['candidates'])}")
     if report:
-        out.print(f"report: {res['report']['html']}")
+        out.print(f"report: {res.report['html']}")
 
 
 def encode(

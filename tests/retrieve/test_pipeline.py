@@ -18,7 +18,7 @@ from hsr_curate.retrieve.pipeline import retrieve
 def test_hsr_writes_the_full_artifact_set(synth, tmp_path):
     out = tmp_path / "hsr"
     res = retrieve(synth["prior"], synth["target"], out, cfg=fast_cfg(), plan=synth["plan"])
-    summ = res["tasks"][0]
+    summ = res.tasks[0]
     assert (out / "retrieval.json").is_file() and (out / "manifest.json").is_file()
     man = pd.read_parquet(out / "manifest.parquet")
     for col in ("episode_index", "from_frame", "to_frame", "stage", "subtask", "score", "weight", "source"):
@@ -54,7 +54,7 @@ def test_every_baseline_produces_the_same_artifacts(synth, tmp_path, method):
     out = tmp_path / method
     summ = retrieve(
         synth["prior"], synth["target"], out, cfg=fast_cfg(method=method, no_copy=True), plan=synth["plan"]
-    )["tasks"][0]
+    ).tasks[0]
     man = pd.read_parquet(out / "manifest.parquet")
     assert set(man.stage) == {"lang"} and len(man) > 0
     assert (man.to_frame > man.from_frame).all()
@@ -83,9 +83,7 @@ def test_every_baseline_produces_the_same_artifacts(synth, tmp_path, method):
 def test_frame_baselines_share_hsr_budgets(synth, tmp_path, method, budget):
     """``--budget rerank`` gives HSR's |D_rerank| (0.3 x D_lang), ``matched`` its |D_lang| + |D_rerank|."""
     cfg = fast_cfg(method=method, no_copy=True, budget=budget)
-    summ = retrieve(synth["prior"], synth["target"], tmp_path / method, cfg=cfg, plan=synth["plan"])["tasks"][
-        0
-    ]
+    summ = retrieve(synth["prior"], synth["target"], tmp_path / method, cfg=cfg, plan=synth["plan"]).tasks[0]
     hsr_lang = 6 * 30  # the plan's two subtasks x top 25% of 12 episodes, 30 frames each
     want = {"rerank": round(0.3 * hsr_lang), "matched": hsr_lang + round(0.3 * hsr_lang)}[budget]
     assert summ["stages"]["lang"]["frames"] == want
@@ -118,7 +116,7 @@ def test_ablations(synth, tmp_path):
         tmp_path / "nd",
         cfg=fast_cfg(decompose=False, no_copy=True),
         plan=synth["plan"],
-    )["tasks"][0]
+    ).tasks[0]
     assert nd["queries"] == [TARGET_TASK]
     nr = retrieve(
         synth["prior"],
@@ -126,7 +124,7 @@ def test_ablations(synth, tmp_path):
         tmp_path / "nr",
         cfg=fast_cfg(rerank=False, no_copy=True),
         plan=synth["plan"],
-    )["tasks"][0]
+    ).tasks[0]
     assert list(nr["stages"]) == ["lang"]
 
 
@@ -142,7 +140,7 @@ def test_multi_task_target(synth, tmp_path):
         cfg=fast_cfg(method="language", no_copy=True),
         all_tasks=True,
     )
-    assert len(res["tasks"]) == 2
+    assert len(res.tasks) == 2
     assert (tmp_path / "all" / "open_the_drawer_and_pick_up_the_red_block" / "manifest.parquet").is_file()
     one = retrieve(
         synth["prior"],
@@ -151,7 +149,7 @@ def test_multi_task_target(synth, tmp_path):
         cfg=fast_cfg(method="language", no_copy=True),
         target_task="turn on the stove and push the mug",
     )
-    assert one["tasks"][0]["target"]["episodes"] == [1]
+    assert one.tasks[0]["target"]["episodes"] == [1]
     with pytest.raises(HsrError, match="not a task"):
         retrieve(
             synth["prior"],
@@ -177,7 +175,7 @@ def test_bad_inputs(synth, tmp_path, capsys):
     ok = retrieve(
         synth["prior"], fps, tmp_path / "b2", cfg=fast_cfg(method="language", no_copy=True), mapping="libero"
     )
-    assert ok["tasks"][0]["notes"]
+    assert ok.tasks[0]["notes"]
     # a subtask that matches nothing: warned, the others still retrieve
     plan = root / "PLAN_bad.json"
     plan.write_text(
@@ -194,7 +192,7 @@ def test_bad_inputs(synth, tmp_path, capsys):
     )
     res = retrieve(synth["prior"], synth["target"], tmp_path / "c", cfg=fast_cfg(no_copy=True), plan=plan)
     assert "matches nothing" in capsys.readouterr().err
-    assert res["tasks"][0]["stages"]["lang"]["per_subtask"][1]["frames"] == 0
+    assert res.tasks[0]["stages"]["lang"]["per_subtask"][1]["frames"] == 0
     with pytest.raises(HsrError, match="keeps zero frames"):
         retrieve(
             synth["prior"],
@@ -251,7 +249,7 @@ def test_plan_skills_gate_the_language_stage(synth, tmp_path):
     ]
     plan.write_text(json.dumps({"skills_dir": str(skills), "chosen": {"subtasks": subtasks}}))
     cfg = fast_cfg(no_copy=True, top_episodes=6, rerank=False)
-    res = retrieve(synth["prior"], synth["target"], tmp_path / "g", cfg=cfg, plan=plan)["tasks"][0]
+    res = retrieve(synth["prior"], synth["target"], tmp_path / "g", cfg=cfg, plan=plan).tasks[0]
     man = pd.read_parquet(tmp_path / "g" / "manifest.parquet")
     assert set(man[man.subtask == "open the drawer"].task) == {"open the drawer"}
     assert res["method_stats"]["per_query"][0]["skill_gated"] is True
@@ -262,7 +260,7 @@ def test_plan_skills_gate_the_language_stage(synth, tmp_path):
         tmp_path / "h",
         cfg=fast_cfg(no_copy=True, top_episodes=6, rerank=False, skill_gate=False),
         plan=plan,
-    )["tasks"][0]
+    ).tasks[0]
     assert off["method_stats"]["per_query"][0]["skill_gated"] is False
 
 

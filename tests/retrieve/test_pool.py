@@ -33,7 +33,7 @@ def test_language_methods_fail_clearly_frame_methods_still_work(unlabelled, synt
         retrieve(unlabelled, synth["target"], tmp_path / "hsr", fast_cfg(), plan=synth["plan"])
     assert not (tmp_path / "hsr").exists()
     res = retrieve(unlabelled, synth["target"], tmp_path / "br", fast_cfg(method="br", no_copy=True))
-    task = res["tasks"][0]
+    task = res.tasks[0]
     assert task["candidates"]["without_instruction"] == 6 and task["candidates"]["language_episodes"] == 0
     assert task["stages"]["lang"]["without_instruction"] == task["stages"]["lang"]["episodes"] > 0
     card = (tmp_path / "br" / "README.d_lang.md").read_text()

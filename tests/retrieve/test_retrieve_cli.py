@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+from dataclasses import fields
 from pathlib import Path
 
 from typer.testing import CliRunner
 
 from hsr_curate.cli import app
+from hsr_curate.retrieve.pipeline import RetrieveResult
 from hsr_curate.testing import invoke
 
 
@@ -48,6 +50,8 @@ def test_retrieve_report_and_encode(synth, tmp_path):
         if method == "hsr":
             args.append("--report")
         res = json.loads(_run(args).stdout)
+        assert list(res) == [f.name for f in fields(RetrieveResult)]  # --json is the stage's result
+        assert res["out"] == str(out) and (res["report"] is not None) == (method == "hsr")
         assert res["tasks"][0]["method"] == method
         outs.append(str(out))
     assert (tmp_path / "hsr" / "report" / "index.html").is_file()

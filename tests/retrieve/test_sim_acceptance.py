@@ -107,9 +107,9 @@ def test_flow_retrieval_on_the_embedded_benchmark(sim_prior, sim_targets, tmp_pa
         )
         prec[method] = _precision_per_target(out, sim_prior, sim_targets)
         if method == "flow":
-            n = round(0.1 * res["tasks"][0]["prior"]["frames"])
-            assert all(t["stages"]["lang"]["frames"] == n for t in res["tasks"])
-            assert all("optical flow" in t["method_stats"]["features"] for t in res["tasks"])
+            n = round(0.1 * res.tasks[0]["prior"]["frames"])
+            assert all(t["stages"]["lang"]["frames"] == n for t in res.tasks)
+            assert all("optical flow" in t["method_stats"]["features"] for t in res.tasks)
     assert len(prec["flow"]) == 10
     with capsys.disabled():
         mean = {m: float(np.mean(list(p.values()))) for m, p in prec.items()}
@@ -127,11 +127,11 @@ def test_frame_baselines_on_sim_match_hsr_budgets(sim_prior, sim_targets, tmp_pa
         tmp_path / "hsr",
         cfg=RetrieveConfig(decompose=False, no_copy=True),
         target_task=task,
-    )["tasks"][0]
+    ).tasks[0]
     for budget, want in (
         ("rerank", hsr["stages"]["rerank"]["frames"]),
         ("matched", hsr["stages"]["lang"]["frames"] + hsr["stages"]["rerank"]["frames"]),
     ):
         cfg = RetrieveConfig(method=method, no_copy=True, budget=budget, decompose=False)
         summ = retrieve(sim_prior, sim_targets, tmp_path / f"{method}_{budget}", cfg=cfg, target_task=task)
-        assert summ["tasks"][0]["stages"]["lang"]["frames"] == want
+        assert summ.tasks[0]["stages"]["lang"]["frames"] == want

@@ -36,7 +36,7 @@ def _skill_of(skills: Path, text: str) -> int:
 
 def _run(synth, plan, out, **kw):
     cfg = fast_cfg(no_copy=True, top_episodes=6, rerank=False)
-    return retrieve(synth["prior"], synth["target"], out, cfg=cfg, plan=plan, **kw)["tasks"][0]
+    return retrieve(synth["prior"], synth["target"], out, cfg=cfg, plan=plan, **kw).tasks[0]
 
 
 @pytest.mark.parametrize("bad", [99, -1, "1", 1.0, True], ids=["range", "negative", "str", "float", "bool"])
@@ -74,7 +74,7 @@ def test_a_copied_prior_keeps_its_skills(synth, skills, tmp_path):
     s = _skill_of(skills, "open the drawer")
     plan = _plan(tmp_path / "PLAN.json", str(skills), [{"instruction": "open the drawer", "skill_index": s}])
     cfg = fast_cfg(no_copy=True, top_episodes=6, rerank=False)
-    res = retrieve(copy, synth["target"], tmp_path / "out", cfg=cfg, plan=plan)["tasks"][0]
+    res = retrieve(copy, synth["target"], tmp_path / "out", cfg=cfg, plan=plan).tasks[0]
     assert res["method_stats"]["per_query"][0]["skill_gated"] is True
 
 

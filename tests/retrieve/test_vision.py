@@ -101,7 +101,7 @@ def _precision(out, prior) -> float:
 
 def test_flow_retrieval_finds_the_same_motion(sliding, tmp_path):
     cfg = fast_cfg(method="flow", flow_fraction=0.2, no_copy=True)
-    res = retrieve(sliding["prior"], sliding["target"], tmp_path / "fr", cfg=cfg)["tasks"][0]
+    res = retrieve(sliding["prior"], sliding["target"], tmp_path / "fr", cfg=cfg).tasks[0]
     assert res["stages"]["lang"]["frames"] == round(0.2 * 270)
     assert "optical flow" in res["method_stats"]["features"] and "GMFlow" in res["method_stats"]["features"]
     fr = _precision(tmp_path / "fr", sliding["prior"])
@@ -117,13 +117,13 @@ def test_flow_retrieval_finds_the_same_motion(sliding, tmp_path):
     card = (tmp_path / "fr" / "README.d_lang.md").read_text()
     assert "optical flow" in card
     # latents are cached per shard: a second run encodes nothing and retrieves the same frames
-    again = retrieve(sliding["prior"], sliding["target"], tmp_path / "fr2", cfg=cfg)["tasks"][0]
+    again = retrieve(sliding["prior"], sliding["target"], tmp_path / "fr2", cfg=cfg).tasks[0]
     assert again["stages"] == res["stages"]
 
 
 def test_strap_image_features(sliding, tmp_path):
     cfg = fast_cfg(method="strap", strap_features="images", strap_top_k=6, no_copy=True)
-    res = retrieve(sliding["prior"], sliding["target"], tmp_path / "st", cfg=cfg)["tasks"][0]
+    res = retrieve(sliding["prior"], sliding["target"], tmp_path / "st", cfg=cfg).tasks[0]
     stats = res["method_stats"]
     assert "image VAE" in stats["features"] and stats["matches_used"] >= 2
     assert _precision(tmp_path / "st", sliding["prior"]) > 0.5
