@@ -147,10 +147,12 @@ def config_flags(
     """Every leaf field of ``cls`` as a flag, nested models flattened, minus ``exclude`` (key → why)."""
     flags, exclude = flags or {}, exclude or {}
     out: list[ConfigFlag] = []
+    seen: set[str] = set()
 
     def walk(model: type[BaseModel], prefix: str) -> None:
         for name, field in model.model_fields.items():
             key = prefix + name
+            seen.add(key)
             if name == "section" or key in exclude:
                 continue
             sub = _strip_none(field.annotation)
@@ -160,8 +162,8 @@ def config_flags(
             out.append(_flag_for(key, field, flags.get(key, "--" + key.replace(".", "-").replace("_", "-"))))
 
     walk(cls, "")
-    unknown = (set(flags) | set(exclude)) - {f.key for f in out} - set(exclude)
-    if unknown:
+    unknown = (set(flags) - {f.key for f in out} - set(exclude)) | (set(exclude) - seen)
+    if unknown:  # a renamed or removed field: fail at import, not silently
         raise TypeError(f"{cls.__name__}: flags for unknown fields {sorted(unknown)}")
     return out
 

@@ -154,6 +154,13 @@ def test_a_field_without_a_command_line_form_fails_at_import():
         config_options(Odd)
 
 
+def test_flags_and_exclusions_must_name_fields():
+    with pytest.raises(TypeError, match="demo_typo"):
+        config_options(DemoConfig, exclude={"demo_typo": "no such field"})
+    with pytest.raises(TypeError, match="demo_typo"):
+        config_options(DemoConfig, flags={"demo_typo": "--x"})
+
+
 def test_verb_options_may_not_shadow_config_flags():
     with pytest.raises(TypeError, match="shadow"):
 
