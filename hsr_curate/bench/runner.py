@@ -189,11 +189,12 @@ class Bench:
         self.skills_dir = self.out / "skills"
         self.skills_key = skills_key(self.prior_key, ccfg, scfg)
 
-        def build(p: Path) -> None:
+        def build(p: Path) -> None:  # p: the scored skills dir; the clustering is its input, beside it
             _log("clustering the prior's instructions into skills")
-            run_cluster(self.prior, p, ccfg)
+            clustered = p.with_name(p.name + "-clustered")
+            run_cluster(self.prior, clustered, ccfg, overwrite=True)
             _log(f"scoring skill confidence C(s) ({scfg.steps} steps, {scfg.obs} policy)")
-            run_score(self.prior, p, scfg, show_progress=False)
+            run_score(self.prior, clustered, scfg, out=p, show_progress=False)
 
         self._step("cluster+score", self.skills_dir, self.skills_key, build)
 
