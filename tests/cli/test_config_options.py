@@ -169,8 +169,9 @@ def test_verb_options_may_not_shadow_config_flags():
 
 
 def test_train_flags_reach_the_config(monkeypatch, tmp_path):
-    import hsr_curate.train.two_stage as two_stage
     from hsr_curate.testing import invoke
+
+    import hsr_curate.train.two_stage as two_stage
 
     seen = {}
 
