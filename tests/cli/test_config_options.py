@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal
 
 import pytest
 import typer
+from _helpers import invoke
 from pydantic import BaseModel, Field
 from typer.testing import CliRunner
 
@@ -169,8 +170,6 @@ def test_verb_options_may_not_shadow_config_flags():
 
 
 def test_train_flags_reach_the_config(monkeypatch, tmp_path):
-    from hsr_curate.testing import invoke
-
     import hsr_curate.train.two_stage as two_stage
 
     seen = {}
