@@ -16,6 +16,10 @@ RESULT_COLUMNS = [
     "train_steps", "target_demos", "oracle_input",
 ]  # fmt: skip
 BOOTSTRAP_SAMPLES = 10_000
+#: Fewer pairs give no CI: with n pairs a resample repeats one pair n times with probability
+#: n^(1-n) (11 % for 3 pairs, 1.6 % for 4), so the 2.5 % tails would be single pairs, and one pair
+#: gives a zero-width "CI" that always excludes 0 (the demo's first runs printed exactly that).
+MIN_BOOTSTRAP_PAIRS = 4
 
 # The paper's display names; unknown methods (ablations) keep their key.
 DISPLAY = {
@@ -128,7 +132,8 @@ def paired_difference(
     samples: int = BOOTSTRAP_SAMPLES,
     seed: int = 0,
 ) -> dict:
-    """Mean of ``a − b`` over (task, seed) pairs and its 95 % percentile-bootstrap CI (pairs resampled)."""
+    """Mean of ``a − b`` over (task, seed) pairs and its 95 % percentile-bootstrap CI (pairs resampled);
+    the CI and ``excludes_zero`` are None below :data:`MIN_BOOTSTRAP_PAIRS` pairs."""
     import numpy as np
 
     pa = df[df["method"] == a].set_index(["task", "seed"])[metric]
@@ -137,6 +142,9 @@ def paired_difference(
     if len(common) == 0:
         raise ValueError(f"no (task, seed) pair has both '{a}' and '{b}'")
     d = (pa.loc[common] - pb.loc[common]).to_numpy(np.float64)
+    if len(d) < MIN_BOOTSTRAP_PAIRS:
+        return {"a": a, "b": b, "metric": metric, "pairs": len(d), "mean": float(d.mean()), "ci_low": None,
+                "ci_high": None, "excludes_zero": None}  # fmt: skip
     rng = np.random.default_rng(seed)
     boot = d[rng.integers(0, len(d), size=(samples, len(d)))].mean(1)
     lo, hi = np.percentile(boot, [2.5, 97.5])
@@ -163,9 +171,13 @@ def difference_markdown(df: pd.DataFrame, method: str = "hsr") -> str:
     ]
     for b in others:
         r = paired_difference(df, method, b)
+        if r["excludes_zero"] is None:
+            ci, verdict = "—", f"too few pairs (< {MIN_BOOTSTRAP_PAIRS})"
+        else:
+            ci = f"[{100 * r['ci_low']:+.1f}, {100 * r['ci_high']:+.1f}]"
+            verdict = "yes" if r["excludes_zero"] else "no"
         lines.append(f"| {DISPLAY.get(b, b)}{' (best)' if b == best else ''} | {r['pairs']} | "
-                     f"{100 * r['mean']:+.1f} | [{100 * r['ci_low']:+.1f}, {100 * r['ci_high']:+.1f}] | "
-                     f"{'yes' if r['excludes_zero'] else 'no'} |")  # fmt: skip
+                     f"{100 * r['mean']:+.1f} | {ci} | {verdict} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from hsr_curate.bench.report import (
+    MIN_BOOTSTRAP_PAIRS,
     bar_chart,
     best_baseline,
     difference_markdown,
@@ -88,3 +89,20 @@ def test_paired_difference_bootstrap_ci():
     assert tie["mean"] == 0 and not tie["excludes_zero"]
     md = difference_markdown(df)
     assert "Best baseline by average success: **BR**" in md and "| BR (best) | 15 | +22.0 |" in md
+
+
+def test_paired_difference_gives_no_ci_for_too_few_pairs():
+    """One pair used to print a zero-width CI that 'excludes 0'; below the minimum there is no CI."""
+    pair = (("hsr", 0.1), ("language", 0.5))
+
+    def rows(tasks):
+        return [{"method": m, "task": t, "seed": 0, "success_rate": v} for t in tasks for m, v in pair]
+
+    df = pd.DataFrame(rows([f"t{t}" for t in range(MIN_BOOTSTRAP_PAIRS - 1)]))
+    r = paired_difference(df, "hsr", "language")
+    assert r["pairs"] == MIN_BOOTSTRAP_PAIRS - 1 and abs(r["mean"] + 0.4) < 1e-9
+    assert r["excludes_zero"] is None and r["ci_low"] is None
+    md = difference_markdown(df)
+    assert f"too few pairs (< {MIN_BOOTSTRAP_PAIRS})" in md and "| -40.0 | — |" in md
+    more = pd.concat([df, pd.DataFrame(rows(["extra"]))])
+    assert paired_difference(more, "hsr", "language")["excludes_zero"] is True
