@@ -18,7 +18,6 @@ alpha/beta costs only the loss evaluation.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import shutil
 from dataclasses import dataclass
@@ -190,13 +189,9 @@ def _train_or_load(
     return res.model, pool, False
 
 
-def _content_key(d: Path) -> str:
-    """Hash of the bytes of ``d``'s files (except an earlier ``score.json``): which clustering was scored."""
-    h = hashlib.sha256()
-    for f in sorted(d.iterdir()):
-        if f.is_file() and f.name != SCORE_FILE:
-            h.update(f.name.encode() + b"\0" + hashlib.sha256(f.read_bytes()).digest())
-    return h.hexdigest()[:16]
+def _clustering_files(d: Path) -> list[Path]:
+    """The clustering's files in a skills dir: all but an earlier ``score.json``."""
+    return [f for f in sorted(d.iterdir()) if f.is_file() and f.name != SCORE_FILE]
 
 
 def scored_dir(skills_dir: str | Path) -> Path:
@@ -289,7 +284,7 @@ def run_score(
         out=out,
         prior=Path(src.root),
         skills_dir=skills_dir,
-        skills_key=_content_key(skills_dir),
+        skills_key=stable_hash(*[x for f in _clustering_files(skills_dir) for x in (f.name, f.read_bytes())]),
         config=cfg.model_dump(mode="json"),
         cache_key=key,
         reused_finetune=cached,
@@ -302,9 +297,8 @@ def run_score(
         skills=[{"skill_index": s, "name": ss.names[s], **conf[s]} for s in range(ss.k)],
     )
     with atomic_dir(out, overwrite=overwrite, inputs=[src.root, skills_dir]) as tmp:
-        for f in skills_dir.iterdir():  # the clustering's files travel with the scores
-            if f.is_file() and f.name != SCORE_FILE:
-                shutil.copy2(f, tmp / f.name)
+        for f in _clustering_files(skills_dir):  # the clustering's files travel with the scores
+            shutil.copy2(f, tmp / f.name)
         ss.with_confidence(conf).save(tmp)
         (tmp / SCORE_FILE).write_text(dumps(report) + "\n")
     return report
