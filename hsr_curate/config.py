@@ -122,7 +122,8 @@ LOWDIM_TRAIN_DEFAULTS: dict[str, Any] = {
     "chunk": 8,
     "layers": 3,
     # 2000 + 2000: the steps of the BC calibration (benchmarks/bench_validity.py, docs/RESULTS.md),
-    # which also keeps bench --preset paper-cpu under 90 min on 2 cores
+    # chosen before the comparison; bench --preset paper-cpu takes ~2 h with them on the record's
+    # 2 cores, over the 90-minute target (docs/RESULTS.md section 2)
     "pretrain_steps": 2000,
     "finetune_steps": 2000,
     "use_images": False,
@@ -410,7 +411,7 @@ class BenchConfig(StageConfig):
     methods: list[str] = Field(
         default_factory=lambda: ["bc", "random", "all", "language", "br", "iwr", "strap", "hsr"],
         description="bc, random, all, language, flow, strap, br, iwr, hsr, ablations "
-        "(hsr-plan-llm, hsr-no-rerank, hsr-F0.5, ...) or oracle.",
+        "(hsr-plan-llm, hsr-no-rerank, hsr-F0.5, ...), oracle or oracle-first.",
     )
     seeds: list[int] = Field(default_factory=lambda: [0, 1, 2], description="Training/eval seeds.")
     episodes: int = Field(default=50, ge=1, description="Evaluation rollouts per task and seed.")
@@ -462,8 +463,8 @@ class BenchConfig(StageConfig):
 
 
 #: Paper-CPU: the paper's whole protocol (10 targets x every method and plan ablation x 3 seeds x
-#: 50 rollouts, 5 target demos, 20 prior demos per task) on object state: ~2 h on 2 cores, ~40 min
-#: per seed (docs/RESULTS.md).
+#: 50 rollouts, 5 target demos, 20 prior demos per task) on object state: ~2 h on the record's 2
+#: cores, ~40 min per seed, ~5 h on a 3x slower CPU (docs/RESULTS.md sections 2 and 5).
 PAPER_CPU_METHODS = [
     "bc", "random", "all", "language", "flow", "strap", "br", "iwr", "hsr",
     "hsr-plan-llm", "hsr-plan-llm+skills", "hsr-plan-human", "oracle",

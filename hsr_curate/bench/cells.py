@@ -68,6 +68,9 @@ class Cell:
     image_size: int
     num_envs: int
     threads: int
+    #: equal for cells with the same training data, config, task, seed and rollouts (whatever
+    #: variant names them): such cells give the same bytes, so the bench trains one and copies it
+    twin_key: str
 
     @property
     def eval_key(self) -> str:
@@ -120,6 +123,29 @@ def run_cell(cell: Cell) -> dict:
             timing["eval"] = time.perf_counter() - t1
             ran.append("eval")
     return {"cell": asdict(cell), "eval": ev, "seconds": timing, "ran": ran}
+
+
+def copy_twin(source: Cell, twin: Cell, same_as: str) -> dict:
+    """Give ``twin`` the checkpoint and evaluation of ``source``, a finished cell with the same
+    :attr:`Cell.twin_key`; returns the twin's ``eval.json``, which names the source (``same_as``).
+
+    Exact, not an approximation: a cell's result depends only on what its twin key hashes (a cell
+    trained in a fresh process reproduces its committed result, ``tests/bench/test_bench_cell.py``),
+    so training the twin would write these same numbers.
+    """
+    from hsr_curate.fsutil import atomic_dir
+
+    src, dst = Path(source.run_dir), Path(twin.run_dir)
+    step = CachedStep(dst, twin.run_key)
+    if dst.exists():
+        shutil.rmtree(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    ev = {**json.loads((src / "eval.json").read_text()), "key": twin.eval_key, "same_as": same_as}
+    with atomic_dir(dst) as tmp:
+        shutil.copytree(src, tmp, dirs_exist_ok=True)
+        (tmp / "eval.json").write_text(json.dumps(ev, indent=1))
+    write_text_atomic(step.key_file, step.key)
+    return ev
 
 
 def init_worker(threads: int) -> None:

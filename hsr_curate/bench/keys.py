@@ -33,8 +33,10 @@ def plan_key(skills: str, pcfg: PlanConfig, spec: TaskSpec, plan_tag: str) -> st
     return stable_hash(skills, pcfg.model_dump(mode="json"), spec.instruction, plan_tag)
 
 
-def oracle_key(prior: str, spec: TaskSpec) -> str:
-    return stable_hash(prior, "oracle", spec.name)
+def oracle_key(prior: str, spec: TaskSpec, first_subtask_only: bool = False) -> str:
+    if first_subtask_only:
+        return stable_hash(prior, "oracle-first", spec.name)
+    return stable_hash(prior, "oracle", spec.name)  # the key existing bench dirs hold
 
 
 def retrieve_key(

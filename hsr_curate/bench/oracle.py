@@ -32,9 +32,12 @@ def _key(s: Subtask, fields: tuple[str, ...]) -> tuple:
     return tuple(getattr(s, f) for f in fields)
 
 
-def oracle_segments(prior_root: str | Path, target: TaskSpec) -> tuple[pd.DataFrame, list[dict]]:
+def oracle_segments(
+    prior_root: str | Path, target: TaskSpec, first_subtask_only: bool = False
+) -> tuple[pd.DataFrame, list[dict]]:
     """Manifest rows (``episode_index``, ``from_frame``, ``to_frame``, ``subtask``) of the ground-truth
-    segments for each of ``target``'s subtasks, and per subtask the match level used."""
+    segments for each of ``target``'s subtasks (or its first one only), and per subtask the match
+    level used."""
     meta = read_sim_meta(prior_root)
     specs = {t["name"]: TaskSpec.from_dict(t) for t in meta["tasks"]}
     pieces = []  # (episode, subtask spec, [from, to))
@@ -44,7 +47,8 @@ def oracle_segments(prior_root: str | Path, target: TaskSpec) -> tuple[pd.DataFr
             if b > a:
                 pieces.append((int(ep["episode_index"]), sub, int(a), int(b)))
     rows, used = [], []
-    for j, want in enumerate(target.subtasks):
+    wanted = target.subtasks[:1] if first_subtask_only else target.subtasks
+    for j, want in enumerate(wanted):
         for fields in MATCH_LEVELS:
             hit = [p for p in pieces if _key(p[1], fields) == _key(want, fields)]
             if hit:
@@ -65,21 +69,23 @@ def oracle_segments(prior_root: str | Path, target: TaskSpec) -> tuple[pd.DataFr
     return df.reset_index(drop=True).astype({c: np.int64 for c in df.columns}), used
 
 
-def write_oracle(prior: Path, spec: TaskSpec, out: Path) -> None:
-    """The ``oracle`` reference's retrieval dir (ground-truth segments from ``meta/hsr_sim.json``)."""
+def write_oracle(prior: Path, spec: TaskSpec, out: Path, first_subtask_only: bool = False) -> None:
+    """The ``oracle`` (or ``oracle-first``) reference's retrieval dir (ground-truth segments from
+    ``meta/hsr_sim.json``)."""
     from hsr_curate.console import dumps
     from hsr_curate.data import open_dataset
     from hsr_curate.data.manifest import write_manifest
     from hsr_curate.fsutil import atomic_dir
 
     src = open_dataset(prior)
-    rows, used = oracle_segments(prior, spec)
+    rows, used = oracle_segments(prior, spec, first_subtask_only)
     frames = int((rows["to_frame"] - rows["from_frame"]).sum())
     rows = rows.assign(stage=ORACLE, source=src.repo_id, source_revision=src.revision,
                        subtask=[spec.subtasks[j].instruction for j in rows["subtask"]])  # fmt: skip
     summary = {
         "schema_version": 1,
         "method": ORACLE,
+        "subtasks": "first" if first_subtask_only else "all",
         "ground_truth": "meta/hsr_sim.json subtask boundaries (an oracle input; no method reads it)",
         "prior": {"root": str(src.root), "repo_id": src.repo_id, "revision": src.revision},
         "target": {"task": spec.instruction},

@@ -36,6 +36,7 @@ DISPLAY = {
     "hsr-plan-llm+skills": "HSR, LLM + skill-set plan",
     "hsr-plan-human": "HSR, human plan",
     "oracle": "Oracle",
+    "oracle-first": "Oracle, first subtask only",
 }
 #: what a dagger next to a method means (rows whose ``oracle_input`` is true)
 ORACLE_NOTE = (

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from hsr_curate.bench.cells import CachedStep, Cell, init_worker, run_cell
+from hsr_curate.bench.cells import CachedStep, Cell, copy_twin, init_worker, run_cell
 from hsr_curate.bench.keys import (
     generation,
     oracle_key,
@@ -44,6 +44,7 @@ from hsr_curate.data.manifest import subset_dir
 from hsr_curate.errors import HsrError
 from hsr_curate.fsutil import write_text_atomic
 from hsr_curate.sim.tasks import TaskSpec
+from hsr_curate.train.two_stage import training_data_key
 
 
 def _log(msg: str) -> None:
@@ -92,8 +93,8 @@ def _set_threads(n: int) -> None:
 
 
 #: the kinds of cached step, in the order a run goes through them (``cluster+score`` is one step:
-#: both write the skills dir)
-STEPS = ("generate", "cluster+score", "plan", "retrieve", "train", "eval", "report")
+#: both write the skills dir; ``copy`` gives a cell the result of its twin, :func:`copy_twin`)
+STEPS = ("generate", "cluster+score", "plan", "retrieve", "train", "eval", "copy", "report")
 
 
 @dataclass(frozen=True)
@@ -236,8 +237,12 @@ class Bench:
             for spec in self.specs:
                 rdir = self.out / "retrieved" / v.name / spec.name
                 if v.method == ORACLE:
-                    key = oracle_key(self.prior_key, spec)
-                    self._step("retrieve", rdir, key, lambda p, spec=spec: write_oracle(self.prior, spec, p))
+                    first = v.first_subtask_only
+                    key = oracle_key(self.prior_key, spec, first)
+                    self._step(
+                        "retrieve", rdir, key,
+                        lambda p, spec=spec, first=first: write_oracle(self.prior, spec, p, first),
+                    )  # fmt: skip
                 else:
                     plan_path = self.plan_files[(v.plan_tag, spec.name)]
                     rcfg = RetrieveConfig(method=v.method, seed=cfg.data_seed, no_copy=True, **v.retrieve)
@@ -268,25 +273,47 @@ class Bench:
                         encoder=cfg.encoder, threads=cfg.cell_threads, **overrides,
                     )  # fmt: skip
                     run_dir = self.out / "runs" / v.name / spec.name / f"seed{seed}"
+                    run_key = train_key(r.key if r else None, tcfg, spec, cfg.target_demos)
+                    data = training_data_key(r.path) if r else "none"
+                    twin = stable_hash(
+                        data or run_key, tcfg.model_dump(mode="json"), spec.name, cfg.target_demos,
+                        cfg.episodes, cfg.suite,
+                    )  # fmt: skip
                     cell = Cell(
                         variant=v.name, task=spec.name, seed=seed, suite=cfg.suite,
                         target_dir=str(self.targets[spec.name]), retrieval_dir=str(r.path) if r else None,
                         run_dir=str(run_dir), train_config=tcfg.model_dump(mode="json"),
-                        run_key=train_key(r.key if r else None, tcfg, spec, cfg.target_demos),
-                        episodes=cfg.episodes, image_size=cfg.image_size, num_envs=cfg.num_envs,
-                        threads=cfg.cell_threads,
+                        run_key=run_key, episodes=cfg.episodes, image_size=cfg.image_size,
+                        num_envs=cfg.num_envs, threads=cfg.cell_threads, twin_key=twin,
                     )  # fmt: skip
                     out.append((v, spec, cell))
         return out
 
     def run_cells(self, cells: list[Cell]) -> dict[str, dict]:
         """Train and evaluate every cell not already cached, on ``jobs`` processes; run_dir -> eval."""
-        from hsr_curate.console import progress
-
         done = {c.run_dir: ev for c in cells if (ev := c.cached_eval()) is not None}
         todo = [c for c in cells if c.run_dir not in done]
-        if not todo:
-            return done
+        # cells with the same inputs under two names (e.g. two plans that retrieve the same frames)
+        # train once; the others get a copy of the result (a finished cell is the preferred source)
+        source: dict[str, Cell] = {}
+        for c in [*(c for c in cells if c.run_dir in done), *todo]:
+            source.setdefault(c.twin_key, c)
+        twins = [c for c in todo if source[c.twin_key] is not c]
+        todo = [c for c in todo if source[c.twin_key] is c]
+        if todo:
+            self._train_and_evaluate(todo, done)
+        if twins:
+            _log(f"{len(twins)} cell(s) train on the same data as another cell: copied, not retrained")
+        rel = lambda c: str(Path(c.run_dir).relative_to(self.out))  # noqa: E731
+        for c in twins:
+            done[c.run_dir] = copy_twin(source[c.twin_key], c, same_as=rel(source[c.twin_key]))
+            self.ran.append(StepRun("copy", rel(c)))
+        return done
+
+    def _train_and_evaluate(self, todo: list[Cell], done: dict[str, dict]) -> None:
+        """Run ``todo`` on ``jobs`` processes, adding each evaluation to ``done``."""
+        from hsr_curate.console import progress
+
         _log(f"training and evaluating {len(todo)} cells on {min(self.cfg.jobs, len(todo))} process(es)")
         t0 = time.perf_counter()
         with progress() as bar:
@@ -319,7 +346,6 @@ class Bench:
                             f.cancel()
                         raise
         self.timings.add("cells (wall)", time.perf_counter() - t0)
-        return done
 
     # ---- report -----------------------------------------------------------------------------------
     def report(self, cells: list[tuple[Variant, TaskSpec, Cell]], evals: dict[str, dict]) -> pd.DataFrame:

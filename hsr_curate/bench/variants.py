@@ -15,6 +15,10 @@ trains two-stage). The ablations are named for what they remove:
   ``budget: matched``, i.e. as many frames as HSR's |D_lang| + |D_rerank| (docs/BASELINES.md);
 - ``oracle``: co-trains on the prior's ground-truth subtask segments (``meta/hsr_sim.json``). It is
   a reference for the benchmark's headroom, not a method: no method reads that file.
+- ``oracle-first``: the same, for the target's first subtask only. The prior's demos of a later
+  subtask start from a scene's initial state, where the target does its *first* subtask, so under
+  the target's instruction they teach the wrong step first; this reference measures what the
+  slice without that conflict is worth (docs/RESULTS.md section 4).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ BASELINES = tuple(m for m in PAPER_METHODS if m != "hsr")
 PLAN_ABLATIONS = ("hsr-plan-llm", "hsr-plan-llm+skills", "hsr-plan-human")
 COMPONENT_ABLATIONS = ("hsr-no-decompose", "hsr-no-skill-gate", "hsr-no-rerank", "hsr-cotrain")
 ORACLE = "oracle"
+ORACLE_FIRST = "oracle-first"
 #: frame-level baselines that have a matched-budget variant (``br-matched``, ...)
 MATCHED = ("br", "iwr", "strap", "flow")
 _SWEEP = re.compile(r"^hsr-([MF])(\d*\.?\d+)$")
@@ -46,6 +51,7 @@ class Variant:
     plan_mode: str = "hsr"  # PLAN.json mode: llm | llm+skills | hsr
     retrieve: dict = field(default_factory=dict)  # RetrieveConfig overrides
     human_plan: bool = False  # the plan is the task's ground-truth subtask list (oracle input)
+    first_subtask_only: bool = False  # oracle: the first subtask's ground-truth segments only
 
     @property
     def plan_tag(self) -> str:
@@ -66,6 +72,8 @@ def variant(name: str) -> Variant:
         return Variant("hsr", "hsr", "two-stage")
     if name == ORACLE:
         return Variant(ORACLE, ORACLE, "cotrain")
+    if name == ORACLE_FIRST:
+        return Variant(ORACLE_FIRST, ORACLE, "cotrain", first_subtask_only=True)
     if name in BASELINES:
         return Variant(name, name, "cotrain")
     fixed = {
@@ -87,7 +95,7 @@ def variant(name: str) -> Variant:
         value = float(m.group(2))
         return Variant(name, "hsr", "two-stage", retrieve={_SWEEP_FIELD[m.group(1)]: value})
     known = [*PAPER_METHODS, *PLAN_ABLATIONS, *COMPONENT_ABLATIONS, "hsr-M<x>", "hsr-F<x>",
-             *(f"{m}-matched" for m in MATCHED), ORACLE]  # fmt: skip
+             *(f"{m}-matched" for m in MATCHED), ORACLE, ORACLE_FIRST]  # fmt: skip
     raise ConfigError(f"--methods: unknown method '{name}' (known: {', '.join(known)})")
 
 

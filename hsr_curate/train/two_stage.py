@@ -178,6 +178,13 @@ def _manifest_sets(retrieved_dir: Path) -> dict[str, TrainSet]:
     """``d_lang`` / ``d_rerank`` as frame ranges of the prior (a ``--no-copy`` retrieval): the rows
     of the retrieval sets written to each dir (``stage`` ``lang``, or a baseline's one set, ->
     ``d_lang``; ``rerank`` -> ``d_rerank``), as ``train`` would read the copied subsets."""
+    prior_root, revision, ranges = _manifest_ranges(retrieved_dir)
+    prior = open_dataset(prior_root, revision=revision)
+    return {name: TrainSet(prior, rows) for name, rows in ranges.items()}
+
+
+def _manifest_ranges(retrieved_dir: Path) -> tuple[str, str | None, dict[str, pd.DataFrame]]:
+    """The prior (root, revision) a ``--no-copy`` retrieval names and each set's frame ranges."""
     summary_file = retrieved_dir / "retrieval.json"
     try:
         summary = json.loads(summary_file.read_text())
@@ -190,15 +197,28 @@ def _manifest_sets(retrieved_dir: Path) -> dict[str, TrainSet]:
     for col in ("episode_index", "from_frame", "to_frame", "stage"):
         if col not in rows.columns:
             raise DataError(f"{retrieved_dir / 'manifest.parquet'}: column '{col}' missing")
-    prior = open_dataset(prior_root, revision=summary["prior"].get("revision"))
-    sets = {}
+    ranges = {}
     dirs = rows["stage"].map(subset_dir)
     for name in ("d_lang", "d_rerank"):
         r = rows[dirs == name].sort_values(["episode_index", "from_frame"])
         if len(r):
             cols = ["episode_index", "from_frame", "to_frame"] + (["weight"] if "weight" in r.columns else [])
-            sets[name] = TrainSet(prior, r[cols].reset_index(drop=True))
-    return sets
+            ranges[name] = r[cols].reset_index(drop=True)
+    return prior_root, summary["prior"].get("revision"), ranges
+
+
+def training_data_key(retrieved_dir: str | Path) -> str | None:
+    """A content key of what :func:`open_inputs` reads from a ``--no-copy`` retrieval (the prior and
+    each set's frame ranges and weights): two retrievals with equal keys train on the same frames,
+    whatever method wrote them or however their plans were worded. None for a retrieval with
+    copied subsets (its frames would have to be hashed)."""
+    retrieved_dir = Path(retrieved_dir)
+    if any((retrieved_dir / name / "meta" / "info.json").is_file() for name in ("d_lang", "d_rerank")):
+        return None
+    prior_root, revision, ranges = _manifest_ranges(retrieved_dir)
+    return stable_hash(
+        str(Path(prior_root).resolve()), revision, {n: r.to_dict("list") for n, r in ranges.items()}
+    )
 
 
 def work_dir_for(out: Path) -> Path:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -60,3 +61,44 @@ def test_steps_rerun_only_downstream_of_a_change(sim_prior: Path, tmp_path: Path
     pd.testing.assert_frame_equal(bc, ev.results[ev.results["method"] == "bc"].reset_index(drop=True))
     rand = rv.results.set_index("method").loc["random"]
     assert rand["retrieved_frames"] > ev.results.set_index("method").loc["random", "retrieved_frames"]
+
+
+def test_cells_with_the_same_inputs_train_once(sim_prior: Path, tmp_path: Path, monkeypatch) -> None:
+    """Two names for one retrieval (as the rules planner's plans give HSR and its plan ablations):
+    the second cell is a copy of the first, and equals what training it alone gives."""
+    from hsr_curate.bench import runner
+    from hsr_curate.config import BENCH_PRESETS, BenchConfig
+
+    variants = runner.variants
+
+    def with_twin(methods, ablations=False):
+        vs = variants(methods, ablations)
+        return [*vs, dataclasses.replace(next(v for v in vs if v.name == "random"), name="random-twin")]
+
+    monkeypatch.setattr(runner, "variants", with_twin)
+    cfg = BenchConfig(**{**BENCH_PRESETS["tiny"], "prior": sim_prior, "methods": ["bc", "random"]})
+    first = runner.run_steps(cfg, tmp_path / "both")
+    ran = _ran(first)
+    assert ("train", f"runs/random/{TASK}/seed0") in ran and ("train", f"runs/bc/{TASK}/seed0") in ran
+    assert ("copy", f"runs/random-twin/{TASK}/seed0") in ran
+    assert not any(o == f"runs/random-twin/{TASK}/seed0" for k, o in ran if k in ("train", "eval"))
+    twin_eval = json.loads(
+        (tmp_path / "both" / "runs" / "random-twin" / TASK / "seed0" / "eval.json").read_text()
+    )
+    assert twin_eval["same_as"] == f"runs/random/{TASK}/seed0"
+    rows = first.results.set_index("method")
+    assert rows.loc["random-twin", "success_rate"] == rows.loc["random", "success_rate"]
+    assert _ran(runner.run_steps(cfg, tmp_path / "both")) == []  # the copy is cached like a cell
+
+    # the cell that reads no retrieval (bc) has other inputs: trained, not copied
+    assert ("copy", f"runs/bc/{TASK}/seed0") not in ran
+    # the copy is exactly what training the twin on its own gives (a fresh bench dir, one method)
+    monkeypatch.setattr(
+        runner, "variants", lambda m, a=False: [v for v in with_twin(m, a) if v.name == "random-twin"]
+    )
+    alone = runner.run_steps(cfg, tmp_path / "alone")
+    assert ("train", f"runs/random-twin/{TASK}/seed0") in _ran(alone)
+    solo = json.loads(
+        (tmp_path / "alone" / "runs" / "random-twin" / TASK / "seed0" / "eval.json").read_text()
+    )
+    assert solo["outcomes"] == twin_eval["outcomes"] and solo["progress"] == twin_eval["progress"]
