@@ -196,12 +196,35 @@ def budget_caption(df: pd.DataFrame) -> str:
     return head + "Retrieved prior frames per target (mean over tasks): " + "; ".join(parts) + "."
 
 
+def same_data_rows(df: pd.DataFrame) -> list[list[str]]:
+    """Groups of methods (two or more) whose every (task, seed) cell trained on the same data
+    (``training_data``): their rows are equal by construction, not by coincidence."""
+    if "training_data" not in df:
+        return []
+    cells = df.sort_values(["task", "seed"]).groupby("method")["training_data"].apply(tuple)
+    groups: dict[tuple, list[str]] = {}
+    for m in _order(list(cells.index)):
+        groups.setdefault(cells[m], []).append(m)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def same_data_caption(df: pd.DataFrame) -> str:
+    parts = [" = ".join(DISPLAY.get(m, m) for m in g) for g in same_data_rows(df)]
+    if not parts:
+        return ""
+    return (
+        "Rows that trained on the same frames in every cell (equal by construction; the bench trains "
+        "one and copies it): " + "; ".join(parts) + "."
+    )
+
+
 def results_markdown(df: pd.DataFrame) -> str:
-    """``results.md``: Table I (success, then subtask progress), budgets and the paired difference."""
+    """``results.md``: Table I (success, then subtask progress), budgets, rows that trained on the
+    same data, and the paired difference."""
     md = to_markdown(df)
-    cap = budget_caption(df)
-    if cap:
-        md += "\n" + cap + "\n"
+    for cap in (budget_caption(df), same_data_caption(df)):
+        if cap:
+            md += "\n" + cap + "\n"
     if "progress" in df:
         md += "\n" + to_markdown(df, "progress")
     diff = difference_markdown(df)

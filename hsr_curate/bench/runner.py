@@ -387,6 +387,8 @@ def results_table(
                 "train_steps": tc.pretrain_steps + tc.finetune_steps,
                 "target_demos": cfg.target_demos,
                 "oracle_input": v.oracle_input,
+                # equal in two rows: the same frames, config and rollouts (one trained, one copied)
+                "training_data": c.twin_key,
             }
         )
     return pd.DataFrame(rows)

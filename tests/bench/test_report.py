@@ -106,3 +106,24 @@ def test_paired_difference_gives_no_ci_for_too_few_pairs():
     assert f"too few pairs (< {MIN_BOOTSTRAP_PAIRS})" in md and "| -40.0 | — |" in md
     more = pd.concat([df, pd.DataFrame(rows(["extra"]))])
     assert paired_difference(more, "hsr", "language")["excludes_zero"] is True
+
+
+def test_rows_that_trained_on_the_same_data_are_named() -> None:
+    """Rows equal by construction (same ``training_data`` in every cell) get a caption; rows that
+    share data in only some cells do not."""
+    from hsr_curate.bench.report import results_markdown, same_data_rows
+
+    rows = []
+    for task in ("a", "b"):
+        for seed in (0, 1):
+            for method, key in [("hsr", f"{task}{seed}"), ("hsr-plan-human", f"{task}{seed}"),
+                                ("bc", f"bc{task}{seed}"),
+                                ("hsr-plan-llm", f"{task}{seed}" if task == "a" else "other")]:  # fmt: skip
+                rows.append({"method": method, "task": task, "seed": seed, "success_rate": 0.1,
+                             "progress": 0.2, "episodes": 50, "training_data": key})  # fmt: skip
+    df = pd.DataFrame(rows)
+    assert same_data_rows(df) == [["hsr", "hsr-plan-human"]]
+    md = results_markdown(df)
+    assert "same frames in every cell" in md and "HSR = HSR, human plan" in md
+    assert "LLM-only" not in md.split("same frames in every cell")[1].split("\n")[0]
+    assert "same frames" not in results_markdown(df.drop(columns="training_data"))
