@@ -77,6 +77,7 @@ class Retrieval:
     key: str
     retrieved_frames: int  # frames in the set co-trained / finetuned with the target
     pretrain_frames: int  # frames of the pretraining set (two-stage: D_lang), else 0
+    data_key: str | None  # what training reads from it (train.two_stage.training_data_key)
 
 
 def _set_threads(n: int) -> None:
@@ -261,28 +262,28 @@ class Bench:
     # ---- cells: train + eval ------------------------------------------------------------------------
     def cells(self) -> list[tuple[Variant, TaskSpec, Cell]]:
         cfg = self.cfg
+        given = ("pretrain_steps", "finetune_steps", "batch_size", "retrieved_task")
+        overrides = {k: getattr(cfg, k) for k in given if getattr(cfg, k) is not None}
         out = []
         for v in self.variants:
             for spec in self.specs:
                 r = self.retrieved.get((v.name, spec.name))
                 for seed in cfg.seeds:
-                    given = ("pretrain_steps", "finetune_steps", "batch_size", "retrieved_task")
-                    overrides = {k: getattr(cfg, k) for k in given if getattr(cfg, k) is not None}
                     tcfg = TrainConfig(
                         mode=v.train_mode, seed=seed, obs=cfg.obs, image_size=cfg.image_size,
                         encoder=cfg.encoder, threads=cfg.cell_threads, **overrides,
                     )  # fmt: skip
+                    train_config = tcfg.model_dump(mode="json")
                     run_dir = self.out / "runs" / v.name / spec.name / f"seed{seed}"
                     run_key = train_key(r.key if r else None, tcfg, spec, cfg.target_demos)
-                    data = training_data_key(r.path) if r else "none"
+                    data = (r.data_key if r else "none") or run_key
                     twin = stable_hash(
-                        data or run_key, tcfg.model_dump(mode="json"), spec.name, cfg.target_demos,
-                        cfg.episodes, cfg.suite,
-                    )  # fmt: skip
+                        data, train_config, spec.name, cfg.target_demos, cfg.episodes, cfg.suite
+                    )
                     cell = Cell(
                         variant=v.name, task=spec.name, seed=seed, suite=cfg.suite,
                         target_dir=str(self.targets[spec.name]), retrieval_dir=str(r.path) if r else None,
-                        run_dir=str(run_dir), train_config=tcfg.model_dump(mode="json"),
+                        run_dir=str(run_dir), train_config=train_config,
                         run_key=run_key, episodes=cfg.episodes, image_size=cfg.image_size,
                         num_envs=cfg.num_envs, threads=cfg.cell_threads, twin_key=twin,
                     )  # fmt: skip
@@ -304,10 +305,10 @@ class Bench:
             self._train_and_evaluate(todo, done)
         if twins:
             _log(f"{len(twins)} cell(s) train on the same data as another cell: copied, not retrained")
-        rel = lambda c: str(Path(c.run_dir).relative_to(self.out))  # noqa: E731
         for c in twins:
-            done[c.run_dir] = copy_twin(source[c.twin_key], c, same_as=rel(source[c.twin_key]))
-            self.ran.append(StepRun("copy", rel(c)))
+            src = source[c.twin_key]
+            done[c.run_dir] = copy_twin(src, c, same_as=str(Path(src.run_dir).relative_to(self.out)))
+            self.ran.append(StepRun("copy", str(Path(c.run_dir).relative_to(self.out))))
         return done
 
     def _train_and_evaluate(self, todo: list[Cell], done: dict[str, dict]) -> None:
@@ -402,7 +403,8 @@ def _describe_retrieval(rdir: Path, key: str, train_mode: str) -> Retrieval:
     sets = summary["stages"]
     d_lang = [int(st["frames"]) for name, st in sets.items() if subset_dir(name) == "d_lang"]
     pretrain = d_lang[0] if train_mode == "two-stage" and d_lang else 0
-    return Retrieval(rdir, key, int(sets[summary["final_stage"]]["frames"]), pretrain)
+    frames = int(sets[summary["final_stage"]]["frames"])
+    return Retrieval(rdir, key, frames, pretrain, training_data_key(rdir))
 
 
 def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
