@@ -57,8 +57,12 @@ $(SYS):
 	fi
 	@mkdir -p $(VENV) && touch $@
 
+# the suite runs on TEST_JOBS pytest-xdist workers (one per core of the 2-core target machine);
+# whole test files go to one worker, so module fixtures are built once
+TEST_JOBS ?= 2
+
 test: $(STAMP) $(SYS)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check hsr_curate tests benchmarks examples

@@ -65,6 +65,8 @@ def _cached(name: str, key: str, sources: list[Path], build, dest: Path, done: s
     import shutil
     from importlib.metadata import version
 
+    from filelock import FileLock
+
     setting = os.environ.get("HSR_SIM_FIXTURE_CACHE", "")
     if setting == "0" or os.environ.get("CI"):
         build(dest)
@@ -74,10 +76,12 @@ def _cached(name: str, key: str, sources: list[Path], build, dest: Path, done: s
     for f in sources:
         h.update(f.read_bytes())
     cached = root / f"{name}-{h.hexdigest()[:16]}"
-    if not (cached / done).exists():
-        if cached.exists():
-            shutil.rmtree(cached)
-        build(cached)
+    root.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(cached) + ".lock"):  # pytest-xdist workers share the cache: one builds it
+        if not (cached / done).exists():
+            if cached.exists():
+                shutil.rmtree(cached)
+            build(cached)
     shutil.copytree(cached, dest)
     return dest
 

@@ -36,6 +36,18 @@ def test_console_script_version_and_help():
     assert r.returncode == 0 and "info" in r.stdout
 
 
+def test_cli_startup_imports_no_heavy_library():
+    """``--help``, ``--version`` and a bad flag answer without torch, pandas, lerobot or mujoco:
+    the verbs import them inside the command that needs them (each costs seconds at startup)."""
+    code = (
+        "import sys, typer; from hsr_curate.cli import app; typer.main.get_command(app); "
+        "print(','.join(m for m in ('torch', 'pandas', 'lerobot', 'mujoco', 'sklearn') if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "", f"importing the CLI loads {r.stdout.strip()}"
+
+
 def test_info_text_and_json(tiny: Path):
     r = run_cli("info", str(tiny))
     assert r.returncode == 0, r.stderr

@@ -134,16 +134,22 @@ def copy_twin(source: Cell, twin: Cell, same_as: str) -> dict:
     so training the twin would write these same numbers.
     """
     from hsr_curate.fsutil import atomic_dir
+    from hsr_curate.train.two_stage import work_dir_for
 
     src, dst = Path(source.run_dir), Path(twin.run_dir)
     step = CachedStep(dst, twin.run_key)
-    if dst.exists():
-        shutil.rmtree(dst)
+    # an unfinished training of the twin (a run killed before it had a twin) will never resume now
+    for old in (dst, work_dir_for(dst)):
+        if old.exists():
+            shutil.rmtree(old)
     dst.parent.mkdir(parents=True, exist_ok=True)
     ev = {**json.loads((src / "eval.json").read_text()), "key": twin.eval_key, "same_as": same_as}
+    # the copied run.json describes this cell's run dir, and says where its training happened
+    run = {**json.loads((src / "run.json").read_text()), "out": str(dst), "same_as": same_as}
     with atomic_dir(dst) as tmp:
         shutil.copytree(src, tmp, dirs_exist_ok=True)
         (tmp / "eval.json").write_text(json.dumps(ev, indent=1))
+        (tmp / "run.json").write_text(json.dumps(run, indent=2, default=str))
     write_text_atomic(step.key_file, step.key)
     return ev
 

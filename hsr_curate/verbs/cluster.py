@@ -15,7 +15,6 @@ import typer
 
 from hsr_curate.config import ClusterConfig
 from hsr_curate.console import out, print_json
-from hsr_curate.data.mapping import split_keys
 from hsr_curate.verbs._config_options import ENGINE_FLAGS, TEXT_ENGINE_EXCLUDED, config_options
 from hsr_curate.verbs._options import InstructionKeysOpt, MappingOpt
 
@@ -47,6 +46,7 @@ def cluster(
     the three language_instruction* columns); an episode's skill is decided by its variants.
     Episodes without an instruction are left out and counted.
     """
+    from hsr_curate.data.mapping import split_keys
     from hsr_curate.skills.stage import run_cluster
 
     res = run_cluster(

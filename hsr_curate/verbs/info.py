@@ -14,7 +14,6 @@ from typing import Annotated
 import typer
 
 from hsr_curate.console import out, print_json
-from hsr_curate.data.mapping import split_keys
 from hsr_curate.verbs._options import InstructionKeysOpt, MappingOpt, SuccessKeyOpt
 
 
@@ -28,7 +27,7 @@ def info(
 ) -> None:
     """Print episodes, frames, fps, features, tasks, the mapping and the episode labels."""
     from hsr_curate.data import open_dataset
-    from hsr_curate.data.mapping import describe_mapping
+    from hsr_curate.data.mapping import describe_mapping, split_keys
     from hsr_curate.errors import DataError
 
     t0 = time.perf_counter()

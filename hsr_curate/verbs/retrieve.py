@@ -10,17 +10,7 @@ import typer
 
 from hsr_curate.config import RetrieveConfig
 from hsr_curate.console import out, print_json
-from hsr_curate.data.mapping import split_keys
-from hsr_curate.retrieve.outputs import pool_line
-from hsr_curate.scale.options import (
-    EngineOpt,
-    RayAddressOpt,
-    RemoteBaseOpt,
-    ShardFramesOpt,
-    WorkersOpt,
-    engine_overrides,
-)
-from hsr_curate.verbs._config_options import ENGINE_FLAGS, config_options
+from hsr_curate.verbs._config_options import ENGINE_FLAGS, config_flags, config_options
 from hsr_curate.verbs._options import InstructionKeysOpt, SuccessKeyOpt
 
 
@@ -55,6 +45,8 @@ def retrieve(
     cfg: RetrieveConfig,
 ) -> None:
     """Retrieve the slice of PRIOR that helps TARGET: d_lang/, d_rerank/, manifest.parquet, retrieval.json."""
+    from hsr_curate.data.mapping import split_keys
+    from hsr_curate.retrieve.outputs import pool_line
     from hsr_curate.retrieve.pipeline import retrieve as run
 
     res = run(
@@ -92,25 +84,25 @@ def retrieve(
         out.print(f"report: {res.report['html']}")
 
 
+#: encode trains and applies the behaviour VAE: its flags are RetrieveConfig's VAE, seed and engine
+#: fields; ``--epochs`` / ``--latent`` are encode's public spellings of ``vae_epochs`` / ``vae_latent``
+_ENCODE_FLAGS = {"vae_epochs": "--epochs", "vae_latent": "--latent", **ENGINE_FLAGS}
+_ENCODE_EXCLUDED = {
+    f.key: "a retrieval setting (retrieve's flag); encode only trains and applies the behaviour VAE"
+    for f in config_flags(RetrieveConfig)
+    if not (f.key == "seed" or f.key.startswith(("vae_", "engine.")))
+}
+
+
+@config_options(RetrieveConfig, flags=_ENCODE_FLAGS, exclude=_ENCODE_EXCLUDED)
 def encode(
     prior: Annotated[str, typer.Argument(help="Prior dataset: local root or Hub repo id.")],
+    cfg: RetrieveConfig,
     config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'retrieve').")] = None,
-    epochs: Annotated[int | None, typer.Option("--epochs", help="VAE training epochs.")] = None,
-    latent: Annotated[int | None, typer.Option("--latent", help="VAE latent dimension.")] = None,
-    seed: Annotated[int | None, typer.Option("--seed")] = None,
     mapping: Annotated[
         str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
     ] = None,
     retrain: Annotated[bool, typer.Option("--retrain", help="Ignore a cached encoder.")] = False,
-    features: Annotated[
-        Path | None,
-        typer.Option("--features", help="Also write every frame's latent here (sharded parquet + manifest)."),
-    ] = None,
-    engine: EngineOpt = None,
-    workers: WorkersOpt = None,
-    ray_address: RayAddressOpt = None,
-    shard_frames: ShardFramesOpt = None,
-    remote_base: RemoteBaseOpt = None,
     json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
 ) -> None:
     """Train (or find in the cache) the behaviour VAE; with --features, encode the whole prior.
@@ -118,19 +110,10 @@ def encode(
     The encoding runs shard by shard on the chosen engine; finished shards are kept, so a re-run
     after a failure resumes. Pass the same --features to retrieve to reuse the latents.
     """
-    from hsr_curate.config import RetrieveConfig, resolve
     from hsr_curate.data import open_dataset
     from hsr_curate.latent.behavior import VAEParams
     from hsr_curate.retrieve.behavior import encoder_dir, get_encoder
 
-    cfg = resolve(
-        RetrieveConfig,
-        config,
-        vae_epochs=epochs,
-        vae_latent=latent,
-        seed=seed,
-        **engine_overrides(engine, workers, ray_address, shard_frames, remote_base, features),
-    )
     src = open_dataset(prior, mapping=mapping)
     params = VAEParams.from_config(cfg)
     d = encoder_dir(src, params)
@@ -143,6 +126,7 @@ def encode(
         "params": vars(params),
         "final_loss": enc.history_[-1] if enc.history_ else None,
     }
+    features = cfg.engine.features
     if features is not None:
         from hsr_curate.scale.encode import encode_prior
 

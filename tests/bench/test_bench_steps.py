@@ -77,6 +77,10 @@ def test_cells_with_the_same_inputs_train_once(sim_prior: Path, tmp_path: Path, 
 
     monkeypatch.setattr(runner, "variants", with_twin)
     cfg = BenchConfig(**{**BENCH_PRESETS["tiny"], "prior": sim_prior, "methods": ["bc", "random"]})
+    twin_dir = tmp_path / "both" / "runs" / "random-twin" / TASK / "seed0"
+    stale = twin_dir.with_name("seed0.partial")  # left by a run killed before the twin existed
+    stale.mkdir(parents=True)
+    (stale / "run_key.json").write_text('{"key": "old"}')
     first = runner.run_steps(cfg, tmp_path / "both")
     ran = _ran(first)
     assert ("train", f"runs/random/{TASK}/seed0") in ran and ("train", f"runs/bc/{TASK}/seed0") in ran
@@ -86,6 +90,9 @@ def test_cells_with_the_same_inputs_train_once(sim_prior: Path, tmp_path: Path, 
         (tmp_path / "both" / "runs" / "random-twin" / TASK / "seed0" / "eval.json").read_text()
     )
     assert twin_eval["same_as"] == f"runs/random/{TASK}/seed0"
+    twin_run = json.loads((twin_dir / "run.json").read_text())
+    assert Path(twin_run["out"]) == twin_dir and twin_run["same_as"] == twin_eval["same_as"]
+    assert not stale.exists()
     rows = first.results.set_index("method")
     assert rows.loc["random-twin", "success_rate"] == rows.loc["random", "success_rate"]
     assert _ran(runner.run_steps(cfg, tmp_path / "both")) == []  # the copy is cached like a cell
