@@ -56,6 +56,13 @@ class StageConfig(BaseModel):
     section: str = Field(default="", exclude=True, repr=False)
 
 
+def config_default(cls: type[StageConfig], name: str) -> Any:
+    """The default of ``cls.name``: for the dataclasses that mirror a config's fields, so that each
+    default is written once (here) and read everywhere else."""
+    field = cls.model_fields[name]
+    return field.default_factory() if field.default_factory is not None else field.default
+
+
 class EmbedderConfig(StageConfig):
     model: str | None = Field(
         default=None, description="Text embedder: name or local path (default: the bundled MiniLM)."
@@ -396,6 +403,59 @@ class TrainConfig(StageConfig):
         return _obs_defaults(data, LOWDIM_TRAIN_DEFAULTS)
 
 
+CameraSet = Literal["both", "image", "none"]
+
+
+class GenerateConfig(StageConfig):
+    """``sim generate``: scripted-expert demos of the embedded benchmark, written as LeRobot v3."""
+
+    section: str = Field(default="generate", exclude=True, repr=False)
+    suite: str = Field(default="prior", description="prior or targets.")
+    episodes_per_task: int = Field(default=20, ge=1, description="Expert episodes per task.")
+    seed: int = Field(default=DEFAULT_SEED, description="Run seed (episode layouts derive from it).")
+    image_size: int = Field(default=64, ge=8, le=256, description="Camera images are SIZE x SIZE.")
+    video: bool = Field(default=False, description="Store cameras as video.")
+    cameras: CameraSet = Field(
+        default="both",
+        description="Camera features: both, image (third-person only) or none (no rendering).",
+    )
+    workers: int = Field(default=1, ge=1, description="Rollout processes (1: in-process).")
+    tasks: list[str] | None = Field(default=None, description="Task names (default: all).")
+    repo_id: str | None = Field(default=None, description="repo_id recorded in the dataset.")
+    max_attempts: int = Field(
+        default=10, ge=1, description="Expert tries per episode before generation fails."
+    )
+
+
+class SimEvalConfig(StageConfig):
+    """``sim eval``: closed-loop rollouts of a policy (the benchmark's success metric)."""
+
+    section: str = Field(default="eval", exclude=True, repr=False)
+    suite: str = Field(
+        default="targets",
+        description="prior, targets, or a LIBERO suite (libero_10, libero_90: extra 'libero').",
+    )
+    tasks: list[str] | None = Field(
+        default=None, description="Task names (LIBERO: names or indices; default: all)."
+    )
+    episodes: int = Field(default=50, ge=1, description="Episodes per task and seed.")
+    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2], min_length=1, description="Evaluation seeds.")
+    image_size: int | None = Field(
+        default=None, ge=8, description="Camera size the policy was trained on (default 64; LIBERO 256)."
+    )
+    max_steps: int | None = Field(
+        default=None,
+        ge=1,
+        description="Step limit (default 120 per subtask; LIBERO: lerobot's per-suite limit).",
+    )
+    num_envs: int = Field(
+        default=1,
+        ge=1,
+        description="Environments stepped in lockstep with one batched policy forward (same per-episode "
+        "outcomes as 1).",
+    )
+
+
 class BenchConfig(StageConfig):
     """The paper's experiment on the embedded benchmark (every method x target x seed).
 
@@ -413,21 +473,43 @@ class BenchConfig(StageConfig):
         description="bc, random, all, language, flow, strap, br, iwr, hsr, ablations "
         "(hsr-plan-llm, hsr-no-rerank, hsr-F0.5, ...), oracle or oracle-first.",
     )
-    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2], description="Training/eval seeds.")
-    episodes: int = Field(default=50, ge=1, description="Evaluation rollouts per task and seed.")
-    prior_episodes_per_task: int = Field(default=20, ge=2, description="Generated prior demos per task.")
+    seeds: list[int] = Field(
+        default_factory=lambda: config_default(SimEvalConfig, "seeds"), description="Training/eval seeds."
+    )
+    episodes: int = Field(
+        default=config_default(SimEvalConfig, "episodes"),
+        ge=1,
+        description="Evaluation rollouts per task and seed.",
+    )
+    prior_episodes_per_task: int = Field(
+        default=config_default(GenerateConfig, "episodes_per_task"),
+        ge=2,
+        description="Generated prior demos per task.",
+    )
     target_demos: int = Field(default=PAPER_TARGET_DEMOS, ge=1, description="Demonstrations per target task.")
-    image_size: int = Field(default=64, ge=8, le=256, description="Camera size of the generated datasets.")
-    cameras: Literal["both", "image", "none"] = Field(
-        default="both", description="Camera features of generated data: both, image or none."
+    image_size: int = Field(
+        default=config_default(GenerateConfig, "image_size"),
+        ge=8,
+        le=256,
+        description="Camera size of the generated datasets.",
+    )
+    cameras: CameraSet = Field(
+        default=config_default(GenerateConfig, "cameras"),
+        description="Camera features of generated data: both, image or none.",
     )
     obs: ObsKind = Field(
         default="image", description="Policy inputs: image (cameras) or lowdim (state + object state)."
     )
     data_seed: int = Field(default=DEFAULT_SEED, description="Seed of the generated data and of retrieval.")
-    workers: int = Field(default=1, ge=1, description="Processes for data generation.")
+    workers: int = Field(
+        default=config_default(GenerateConfig, "workers"), ge=1, description="Processes for data generation."
+    )
     jobs: int = Field(default=1, ge=1, description="Processes training/evaluating cells side by side.")
-    num_envs: int = Field(default=1, ge=1, description="Environments per batched evaluation.")
+    num_envs: int = Field(
+        default=config_default(SimEvalConfig, "num_envs"),
+        ge=1,
+        description="Environments per batched evaluation.",
+    )
     threads: int = Field(
         default=2, ge=1, description="Torch/faiss threads of the main process (retrieval, skills)."
     )
@@ -514,13 +596,6 @@ BENCH_PRESETS: dict[str, dict[str, Any]] = {
 
 
 C = TypeVar("C", bound=StageConfig)
-
-
-def config_default(cls: type[StageConfig], name: str) -> Any:
-    """The default of ``cls.name``: for the dataclasses that mirror a config's fields, so that each
-    default is written once (here) and read everywhere else."""
-    field = cls.model_fields[name]
-    return field.default_factory() if field.default_factory is not None else field.default
 
 
 def _stage_classes() -> list[type[StageConfig]]:

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from hsr_curate.config import GenerateConfig, SimEvalConfig, config_default
 from hsr_curate.errors import HsrError
 from hsr_curate.sim.env import IMAGE_KEYS, TabletopEnv
 from hsr_curate.sim.generate import STEPS_PER_SUBTASK, episode_seed
@@ -184,14 +185,14 @@ def _rollouts(
 
 def evaluate(
     policy: Policy | Callable[[TabletopEnv, TaskSpec, int], Policy],
-    suite: str = "targets",
+    suite: str = config_default(SimEvalConfig, "suite"),
     tasks: list[str] | None = None,
-    episodes: int = 50,
-    seeds: list[int] | tuple[int, ...] = (0, 1, 2),
-    image_size: int = 64,
+    episodes: int = config_default(SimEvalConfig, "episodes"),
+    seeds: list[int] | tuple[int, ...] = tuple(config_default(SimEvalConfig, "seeds")),
+    image_size: int = config_default(GenerateConfig, "image_size"),
     max_steps: int | None = None,
     on_episode: Callable[[], None] | None = None,
-    num_envs: int = 1,
+    num_envs: int = config_default(SimEvalConfig, "num_envs"),
 ) -> EvalResult:
     """Success of ``policy`` on each task of ``suite`` (or ``tasks``) for each seed.
 

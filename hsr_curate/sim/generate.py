@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hsr_curate.config import GenerateConfig, config_default
 from hsr_curate.data.recording import abandon_recording
 from hsr_curate.errors import HsrError
 from hsr_curate.fsutil import atomic_dir
@@ -35,7 +36,7 @@ STEPS_PER_SUBTASK = 120
 NAMESPACES = {"demo": 0, "eval": 1, "show": 2}
 #: ``--cameras`` choice -> the camera features written (``none``: an image-free, low-dim dataset)
 CAMERA_SETS: dict[str, tuple[str, ...]] = {"none": (), "image": IMAGE_KEYS[:1], "both": IMAGE_KEYS}
-DEFAULT_CAMERAS = "both"
+DEFAULT_CAMERAS: str = config_default(GenerateConfig, "cameras")
 
 
 def camera_keys(cameras: str) -> tuple[str, ...]:
@@ -210,14 +211,14 @@ def generate(
     suite: str,
     out: str | Path,
     episodes_per_task: int,
-    seed: int = 0,
-    image_size: int = 64,
-    video: bool = False,
-    workers: int = 1,
+    seed: int = config_default(GenerateConfig, "seed"),
+    image_size: int = config_default(GenerateConfig, "image_size"),
+    video: bool = config_default(GenerateConfig, "video"),
+    workers: int = config_default(GenerateConfig, "workers"),
     tasks: list[str] | None = None,
     overwrite: bool = False,
     repo_id: str | None = None,
-    max_attempts: int = 10,
+    max_attempts: int = config_default(GenerateConfig, "max_attempts"),
     progress: bool = True,
     cameras: str = DEFAULT_CAMERAS,
 ) -> GenerateResult:

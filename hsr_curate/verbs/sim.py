@@ -7,8 +7,10 @@ from typing import Annotated
 
 import typer
 
+from hsr_curate.config import GenerateConfig, SimEvalConfig, config_default
 from hsr_curate.console import out, print_json
 from hsr_curate.errors import HsrError
+from hsr_curate.verbs._config_options import config_options
 
 sim_app = typer.Typer(
     help="The embedded MuJoCo tabletop benchmark (prior / targets suites).", no_args_is_help=True
@@ -18,32 +20,12 @@ Suite = Annotated[str, typer.Option("--suite", help="prior or targets.")]
 Json = Annotated[bool, typer.Option("--json", help="Machine-readable output.")]
 
 
-def _split(s: str | None) -> list[str] | None:
-    return [x.strip() for x in s.split(",") if x.strip()] if s else None
-
-
-def _seeds(s: str) -> list[int]:
-    try:
-        return [int(x) for x in s.split(",") if x.strip()]
-    except ValueError as e:
-        raise HsrError(f"--seeds: expected comma-separated integers, got '{s}'") from e
-
-
 @sim_app.command("generate")
+@config_options(GenerateConfig)
 def generate_cmd(
     out_dir: Annotated[Path, typer.Option("--out", help="Output dataset directory.")],
-    suite: Suite = "prior",
-    episodes_per_task: Annotated[int, typer.Option(help="Expert episodes per task.")] = 20,
-    seed: Annotated[int, typer.Option(help="Run seed (episode layouts derive from it).")] = 0,
-    image_size: Annotated[int, typer.Option(help="Camera images are SIZE x SIZE.")] = 64,
-    video: Annotated[bool, typer.Option("--video/--no-video", help="Store cameras as video.")] = False,
-    cameras: Annotated[
-        str,
-        typer.Option(help="Camera features: both, image (third-person only) or none (no rendering)."),
-    ] = "both",
-    workers: Annotated[int, typer.Option(help="Rollout processes (1: in-process).")] = 1,
-    tasks: Annotated[str | None, typer.Option(help="Comma-separated task names (default: all).")] = None,
-    repo_id: Annotated[str | None, typer.Option(help="repo_id recorded in the dataset.")] = None,
+    cfg: GenerateConfig,
+    config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'generate').")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output.")] = False,
     json_: Json = False,
 ) -> None:
@@ -53,17 +35,18 @@ def generate_cmd(
     from hsr_curate.sim.generate import generate
 
     r = generate(
-        suite,
+        cfg.suite,
         out_dir,
-        episodes_per_task,
-        seed=seed,
-        image_size=image_size,
-        video=video,
-        workers=workers,
-        tasks=_split(tasks),
-        cameras=cameras,
+        cfg.episodes_per_task,
+        seed=cfg.seed,
+        image_size=cfg.image_size,
+        video=cfg.video,
+        workers=cfg.workers,
+        tasks=cfg.tasks,
+        cameras=cfg.cameras,
         overwrite=overwrite,
-        repo_id=repo_id,
+        repo_id=cfg.repo_id,
+        max_attempts=cfg.max_attempts,
     )
     if json_:
         print_json(asdict(r))
@@ -75,33 +58,11 @@ def generate_cmd(
 
 
 @sim_app.command("eval")
+@config_options(SimEvalConfig, flags={"tasks": "--task"})
 def eval_cmd(
     policy: Annotated[str, typer.Option(help="Checkpoint dir with policy.json, or 'expert' / 'noop'.")],
-    suite: Annotated[
-        str,
-        typer.Option(
-            "--suite", help="prior, targets, or a LIBERO suite (libero_10, libero_90: extra 'libero')."
-        ),
-    ] = "targets",
-    task: Annotated[
-        str | None, typer.Option(help="Comma-separated task names (LIBERO: names or indices; default: all).")
-    ] = None,
-    episodes: Annotated[int, typer.Option(help="Episodes per task and seed.")] = 50,
-    seeds: Annotated[str, typer.Option(help="Comma-separated evaluation seeds.")] = "0,1,2",
-    image_size: Annotated[
-        int | None, typer.Option(help="Camera size the policy was trained on (default 64; LIBERO 256).")
-    ] = None,
-    max_steps: Annotated[
-        int | None,
-        typer.Option(help="Step limit (default 120 per subtask; LIBERO: lerobot's per-suite limit)."),
-    ] = None,
-    num_envs: Annotated[
-        int,
-        typer.Option(
-            help="Environments stepped in lockstep with one batched policy forward "
-            "(same per-episode outcomes as 1)."
-        ),
-    ] = 1,
+    cfg: SimEvalConfig,
+    config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'eval').")] = None,
     json_: Json = False,
 ) -> None:
     """Closed-loop success rate per task (mean ± std over seeds)."""
@@ -110,8 +71,7 @@ def eval_cmd(
     from hsr_curate.console import progress
     from hsr_curate.sim.policy import NoopPolicy, load_policy
 
-    names = _split(task)
-    seed_list = _seeds(seeds)
+    suite, names, episodes, seed_list = cfg.suite, cfg.tasks, cfg.episodes, cfg.seeds
     if suite.startswith("libero_"):  # the real LIBERO scenes (hsr_curate.sim.libero, optional extra)
         from hsr_curate.sim.libero import evaluate_libero, libero_tasks
 
@@ -122,7 +82,14 @@ def eval_cmd(
         with progress() as p:
             bar = p.add_task(f"eval {suite}", total=total, status="")
             res = evaluate_libero(
-                pol, suite, names, episodes, seed_list, image_size or 256, max_steps, lambda: p.advance(bar)
+                pol,
+                suite,
+                names,
+                episodes,
+                seed_list,
+                cfg.image_size or 256,
+                cfg.max_steps,
+                lambda: p.advance(bar),
             )
     else:
         from hsr_curate.sim.eval import ExpertPolicy, evaluate
@@ -138,14 +105,15 @@ def eval_cmd(
                 names,
                 episodes,
                 seed_list,
-                image_size or 64,
-                max_steps,
+                cfg.image_size or config_default(GenerateConfig, "image_size"),
+                cfg.max_steps,
                 lambda: p.advance(bar),
-                num_envs=num_envs,
+                num_envs=cfg.num_envs,
             )
     if json_:
         print_json(res.to_dict() | {"policy": policy})
         return
+    seeds = ",".join(map(str, seed_list))
     title = f"{policy} on {suite} ({episodes} episodes x seeds {seeds})"
     t = Table("task", "success", "± std", "subtasks done", title=title)
     for name, v in res.per_task().items():

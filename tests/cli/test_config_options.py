@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from hsr_curate import config as C
 from hsr_curate.cli import app
 from hsr_curate.errors import ConfigError
-from hsr_curate.verbs import bench, cluster, plan, retrieve, score, train
+from hsr_curate.verbs import bench, cluster, plan, retrieve, score, sim, train
 from hsr_curate.verbs._config_options import config_options
 
 VERBS = {
@@ -23,8 +23,11 @@ VERBS = {
     "score": (score.score, C.ScoreConfig),
     "plan": (plan.plan, C.PlanConfig),
     "retrieve": (retrieve.retrieve, C.RetrieveConfig),
+    "encode": (retrieve.encode, C.RetrieveConfig),
     "train": (train.train, C.TrainConfig),
     "bench": (bench.bench, C.BenchConfig),
+    "sim generate": (sim.generate_cmd, C.GenerateConfig),
+    "sim eval": (sim.eval_cmd, C.SimEvalConfig),
 }
 
 
@@ -42,7 +45,10 @@ def _leaves(model: type[BaseModel], prefix: str = "") -> list[str]:
 
 
 def _options(verb: str) -> set[str]:
-    cmd = typer.main.get_command(app).commands[verb]
+    """The options of ``verb`` ("sim eval": a subcommand)."""
+    cmd = typer.main.get_command(app)
+    for name in verb.split():
+        cmd = cmd.commands[name]
     return {o for p in cmd.params for o in (*p.opts, *p.secondary_opts)}
 
 
@@ -68,11 +74,30 @@ def test_public_flag_names_are_kept():
     assert {"--no-copy", "--no-decompose", "--no-rerank", "--no-skill-gate", "--camera", "--features"} <= (
         _options("retrieve")
     )
+    encode = _options("encode")
+    assert {
+        "--epochs",
+        "--latent",
+        "--seed",
+        "--features",
+        "--engine",
+        "--shard-frames",
+        "--remote-base",
+    } <= encode
+    assert not encode & {"--method", "--vae-epochs", "--top-episodes", "--camera"}  # retrieve's, not encode's
     assert {"--include-failures", "--budget-frames", "--strap-features", "--seed"} <= _options("retrieve")
     assert {"--prior-episodes", "--methods", "--seeds", "--tasks", "--ablations", "--preset"} <= _options(
         "bench"
     )
     assert {"--skills", "--out", "--steps", "--alpha", "--beta", "--include-failures"} <= _options("score")
+    assert {
+        "--out", "--suite", "--episodes-per-task", "--seed", "--image-size", "--video", "--no-video",
+        "--cameras", "--workers", "--tasks", "--repo-id", "--overwrite", "--json",
+    } <= _options("sim generate")  # fmt: skip
+    assert {
+        "--policy", "--suite", "--task", "--episodes", "--seeds", "--image-size", "--max-steps",
+        "--num-envs", "--json",
+    } <= _options("sim eval")  # fmt: skip
 
 
 # ---- a field added to a config appears on the CLI with no second edit ------------------------------

@@ -30,6 +30,31 @@ def test_generate_cli(tmp_path: Path):
     assert r.exit_code == 2 and "exists" in r.stderr
 
 
+def test_generate_and_eval_read_their_config_sections(tmp_path: Path):
+    """``--config`` run.yaml: sim generate reads section 'generate', sim eval section 'eval'; a
+    flag still wins over the file, and a bad value names the file and field."""
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(
+        "generate: {suite: targets, episodes_per_task: 2, tasks: [stove_on_and_pot_on_stove], "
+        "cameras: none}\n"
+        "eval: {suite: targets, tasks: [white_mug_in_microwave_and_close], episodes: 3, seeds: [4]}\n"
+    )
+    out = tmp_path / "ds"
+    r = invoke("sim", "generate", "--config", str(cfg), "--episodes-per-task", "1", "--out", str(out), "--json")
+    assert r.exit_code == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["n_episodes"] == 1 and res["n_tasks"] == 1  # the flag over the file's 2
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert not any(k.startswith("observation.images") for k in info["features"])  # cameras: none
+    r = invoke("sim", "eval", "--config", str(cfg), "--policy", "noop", "--json")
+    assert r.exit_code == 0, r.stderr
+    (row,) = json.loads(r.stdout)["results"]
+    assert (row["task"], row["seed"], row["episodes"]) == ("white_mug_in_microwave_and_close", 4, 3)
+    cfg.write_text("generate: {cameras: some}\n")
+    r = invoke("sim", "generate", "--config", str(cfg), "--out", str(tmp_path / "bad"))
+    assert r.exit_code == 2 and "cameras" in r.stderr and not (tmp_path / "bad").exists()
+
+
 def test_show_cli(tmp_path: Path):
     png = tmp_path / "task.png"
     r = invoke("sim", "show", "--suite", "targets", "--task", "stove_on_and_pot_on_stove", "--out", str(png))
