@@ -1,3 +1,5 @@
+import zlib
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -88,3 +90,33 @@ def test_no_instruction_at_all_is_an_error():
     eps = pd.DataFrame({"episode_index": [0], "task": [""], "length": [3]})
     with pytest.raises(HsrError, match="no candidate prior episode has an instruction"):
         language_stage(eps, ["open drawer"], top=1, embedder=FakeEmbedder())
+
+
+class DenseEmbedder:
+    """A fixed random 384-d unit vector per string (MiniLM-like: dot products round in the last bits)."""
+
+    def embed(self, texts):
+        vecs = [np.random.default_rng(zlib.crc32(t.encode())).standard_normal(384) for t in texts]
+        out = np.stack(vecs).astype(np.float32)
+        return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("gated", [False, True], ids=["faiss", "skill-gated"])
+def test_episodes_sharing_an_instruction_rank_in_episode_order(gated):
+    """Top M cut inside a block of equal scores (one instruction, many demos: every LIBERO-style
+    prior): the earliest episodes are kept, on any CPU. Each distinct string is scored once, so
+    equal instructions have bit-identical scores whatever the BLAS kernel or faiss heap order."""
+    names = [f"task {i}" for i in range(40)]
+    tasks = [names[i % 40] for i in range(400)]  # 10 demos per instruction, interleaved
+    eps = pd.DataFrame({"episode_index": range(1000, 1400), "task": tasks, "length": 4})
+    emb = DenseEmbedder()
+    query = "do task 7 please"
+    sims = emb.embed(names) @ emb.embed([query])[0]
+    order = np.argsort(-sims, kind="stable")
+    gate = [np.ones(len(eps), bool)] if gated else None
+    df, _ = language_stage(eps, [query], top=25, embedder=emb, gates=gate, min_similarity=-1.0)
+    # the two best instructions' 20 demos, then the first 5 demos of the third best
+    third = [1000 + i for i in range(400) if tasks[i] == names[order[2]]][:5]
+    want = {1000 + i for i in range(400) if tasks[i] in (names[order[0]], names[order[1]])} | set(third)
+    assert set(df["episode_index"]) == want
+    assert df.groupby("score").size().sort_index().tolist()[-3:] == [5, 10, 10]  # three exact score values

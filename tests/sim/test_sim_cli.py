@@ -40,7 +40,8 @@ def test_generate_and_eval_read_their_config_sections(tmp_path: Path):
         "eval: {suite: targets, tasks: [white_mug_in_microwave_and_close], episodes: 3, seeds: [4]}\n"
     )
     out = tmp_path / "ds"
-    r = invoke("sim", "generate", "--config", str(cfg), "--episodes-per-task", "1", "--out", str(out), "--json")
+    gen = ("sim", "generate", "--config", str(cfg))
+    r = invoke(*gen, "--episodes-per-task", "1", "--out", str(out), "--json")
     assert r.exit_code == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["n_episodes"] == 1 and res["n_tasks"] == 1  # the flag over the file's 2
