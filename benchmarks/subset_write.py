@@ -26,6 +26,8 @@ import sys
 import time
 from pathlib import Path
 
+from _read_floor import read_frames
+
 ENV = {**os.environ, "OMP_WAIT_POLICY": "PASSIVE", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1"}
 SHARD_FRAMES = 20_000
 
@@ -116,38 +118,6 @@ def child(tool: str, root: Path, out: Path, sel: dict) -> None:
         delete_episodes(ds, drop, output_dir=out, repo_id="bench/lerobot")
     t2 = time.perf_counter()
     print(json.dumps({"import_s": t1 - t0, "open_s": t_open - t1, "write_s": t2 - t1}))
-
-
-def read_frames(src, segs) -> int:
-    """Read the rows (every column, PNG bytes included) of the frames ``segs`` cover, straight
-    from the row groups of the data files that hold them: the least any writer has to do."""
-    import numpy as np
-    import pyarrow as pa
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
-
-    base = src.episodes.set_index("episode_index")["from_index"]
-    first = np.array([int(base.loc[s.episode_index]) + s.from_frame for s in segs])
-    lengths = np.array([s.length for s in segs])
-    want = (
-        np.repeat(first, lengths)
-        + np.arange(lengths.sum())
-        - np.repeat(np.cumsum(lengths) - lengths, lengths)
-    )
-    want = np.unique(want)
-    n = 0
-    for f in src.data_files(sorted({s.episode_index for s in segs})):
-        pf = pq.ParquetFile(f, memory_map=True)
-        col = pf.schema_arrow.get_field_index("index")
-        groups = []  # only the row groups holding wanted frames (by the footer's index min/max)
-        for g in range(pf.metadata.num_row_groups):
-            st = pf.metadata.row_group(g).column(col).statistics
-            a, b = np.searchsorted(want, [st.min, st.max + 1])
-            if b > a:
-                groups.append(g)
-        t = pf.read_row_groups(groups)
-        n += t.filter(pc.is_in(t.column("index"), value_set=pa.array(want))).num_rows
-    return n
 
 
 def run_measured(tool: str, root: Path, out: Path, keep_file: Path) -> dict:

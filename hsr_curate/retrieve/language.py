@@ -21,6 +21,10 @@ from hsr_curate.data.labels import episode_variants
 from hsr_curate.errors import HsrError
 from hsr_curate.retrieve.frames import resolve_count
 
+#: the language stage's selection rule, bumped when a change keeps other episodes for the same
+#: inputs (cached bench retrievals are keyed by it): 2 = equal scores rank in episode order
+RULES = 2
+
 
 def variant_vectors(episodes: pd.DataFrame, embedder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(float32 [n_strings, d] vectors, string of each row [n_rows], episode of each row [n_rows]).

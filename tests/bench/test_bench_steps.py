@@ -109,3 +109,26 @@ def test_cells_with_the_same_inputs_train_once(sim_prior: Path, tmp_path: Path, 
         (tmp_path / "alone" / "runs" / "random-twin" / TASK / "seed0" / "eval.json").read_text()
     )
     assert solo["outcomes"] == twin_eval["outcomes"] and solo["progress"] == twin_eval["progress"]
+
+
+def test_the_language_rule_keys_only_language_ranked_retrievals(monkeypatch):
+    """A change to which episodes the language stage keeps (its ``RULES``) re-retrieves hsr and
+    language in existing bench dirs, and leaves the other methods' cached retrievals alone."""
+    from hsr_curate.bench.keys import retrieve_key
+    from hsr_curate.config import RetrieveConfig
+    from hsr_curate.retrieve import language
+    from hsr_curate.sim.tasks import get_suite
+
+    spec = get_suite("targets")[0]
+
+    def keys() -> dict[str, str]:
+        return {
+            m: retrieve_key("p", "s", RetrieveConfig(method=m), "{}", spec, 5)
+            for m in ("hsr", "language", "br")
+        }
+
+    before = keys()
+    monkeypatch.setattr(language, "RULES", language.RULES + 1)
+    after = keys()
+    assert before["hsr"] != after["hsr"] and before["language"] != after["language"]
+    assert before["br"] == after["br"]
