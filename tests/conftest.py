@@ -53,6 +53,20 @@ def pytest_configure(config: pytest.Config) -> None:
         pass
 
 
+#: files whose tests run for minutes (the README's commands as typed, a bench cell in a fresh
+#: process): collected first, so that ``make test``'s pytest-xdist workers (``--dist loadfile``)
+#: start them at once instead of ending the run on one busy worker
+LONG_FILES = ("cli/test_readme.py", "bench/test_bench_cell.py")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        rel = item.path.as_posix()
+        return next((i for i, f in enumerate(LONG_FILES) if rel.endswith("/tests/" + f)), len(LONG_FILES))
+
+    items.sort(key=rank)  # stable: every other test keeps its order
+
+
 def _cached(name: str, key: str, sources: list[Path], build, dest: Path, done: str) -> Path:
     """``build(path)`` into ``dest``, reusing a copy from the fixture cache when one exists.
 
