@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -11,6 +12,9 @@ from hsr_curate.config import GenerateConfig, SimEvalConfig, config_default
 from hsr_curate.console import out, print_json
 from hsr_curate.errors import HsrError
 from hsr_curate.verbs._config_options import config_options
+
+if TYPE_CHECKING:
+    from hsr_curate.sim.eval import EvalResult
 
 sim_app = typer.Typer(
     help="The embedded MuJoCo tabletop benchmark (prior / targets suites).", no_args_is_help=True
@@ -78,38 +82,28 @@ def eval_cmd(
         if policy == "expert":
             raise HsrError("--policy: LIBERO ships no scripted expert; pass a checkpoint dir or 'noop'")
         pol = NoopPolicy() if policy == "noop" else load_policy(policy)
-        total = len(libero_tasks(suite, names)[1]) * episodes * len(seed_list)
-        with progress() as p:
-            bar = p.add_task(f"eval {suite}", total=total, status="")
-            res = evaluate_libero(
-                pol,
-                suite,
-                names,
-                episodes,
-                seed_list,
-                cfg.image_size or 256,
-                cfg.max_steps,
-                lambda: p.advance(bar),
+        n_tasks = len(libero_tasks(suite, names)[1])
+
+        def run(tick: Callable[[], None]) -> EvalResult:
+            return evaluate_libero(
+                pol, suite, names, episodes, seed_list, cfg.image_size or 256, cfg.max_steps, tick
             )
     else:
         from hsr_curate.sim.eval import ExpertPolicy, evaluate
         from hsr_curate.sim.tasks import select_tasks
 
         pol = {"expert": ExpertPolicy, "noop": NoopPolicy()}.get(policy) or load_policy(policy)
-        total = len(select_tasks(suite, names)) * episodes * len(seed_list)
-        with progress() as p:
-            bar = p.add_task(f"eval {suite}", total=total, status="")
-            res = evaluate(
-                pol,
-                suite,
-                names,
-                episodes,
-                seed_list,
-                cfg.image_size or config_default(GenerateConfig, "image_size"),
-                cfg.max_steps,
-                lambda: p.advance(bar),
-                num_envs=cfg.num_envs,
+        n_tasks = len(select_tasks(suite, names))
+        size = cfg.image_size or config_default(GenerateConfig, "image_size")
+
+        def run(tick: Callable[[], None]) -> EvalResult:
+            return evaluate(
+                pol, suite, names, episodes, seed_list, size, cfg.max_steps, tick, num_envs=cfg.num_envs
             )
+
+    with progress() as p:
+        bar = p.add_task(f"eval {suite}", total=n_tasks * episodes * len(seed_list), status="")
+        res = run(lambda: p.advance(bar))
     if json_:
         print_json(res.to_dict() | {"policy": policy})
         return
