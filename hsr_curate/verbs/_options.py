@@ -1,4 +1,5 @@
-"""Flags that say how to read a prior's labels, shared by info, cluster, score and retrieve."""
+"""Flags several verbs share: how to read a prior's labels (info, cluster, score, retrieve) and
+``--json`` (every verb that prints a result)."""
 
 from __future__ import annotations
 
@@ -25,3 +26,4 @@ SuccessKeyOpt = Annotated[
 IncludeFailuresOpt = Annotated[
     bool, typer.Option("--include-failures", help="Keep episodes whose success flag is false.")
 ]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Machine-readable output.")]

@@ -16,7 +16,7 @@ import typer
 from hsr_curate.config import ClusterConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.verbs._config_options import ENGINE_FLAGS, TEXT_ENGINE_EXCLUDED, config_options
-from hsr_curate.verbs._options import InstructionKeysOpt, MappingOpt
+from hsr_curate.verbs._options import InstructionKeysOpt, JsonOpt, MappingOpt
 
 if TYPE_CHECKING:
     from hsr_curate.skills.stage import ClusterResult
@@ -36,7 +36,7 @@ def cluster(
     mapping: MappingOpt = None,
     instruction_keys: InstructionKeysOpt = None,
     overwrite: Annotated[bool, typer.Option(help="Replace existing outputs.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
     *,
     cfg: ClusterConfig,
 ) -> None:

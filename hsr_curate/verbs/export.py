@@ -8,6 +8,7 @@ from typing import Annotated, Literal
 import typer
 
 from hsr_curate.console import out, print_json
+from hsr_curate.verbs._options import JsonOpt
 
 
 def export(
@@ -27,7 +28,7 @@ def export(
         str | None, typer.Option("--stage", help="manifest: lang | rerank | all (default: the final stage).")
     ] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace --out if it exists.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Verify the subsets load with lerobot and print how to train, or write source frame ranges + weights."""
     from hsr_curate.export.handoff import export_lerobot, export_manifest

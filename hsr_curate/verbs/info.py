@@ -14,7 +14,7 @@ from typing import Annotated
 import typer
 
 from hsr_curate.console import out, print_json
-from hsr_curate.verbs._options import InstructionKeysOpt, MappingOpt, SuccessKeyOpt
+from hsr_curate.verbs._options import InstructionKeysOpt, JsonOpt, MappingOpt, SuccessKeyOpt
 
 
 def info(
@@ -23,7 +23,7 @@ def info(
     mapping: MappingOpt = None,
     instruction_keys: InstructionKeysOpt = None,
     success_key: SuccessKeyOpt = None,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Print episodes, frames, fps, features, tasks, the mapping and the episode labels."""
     from hsr_curate.data import open_dataset

@@ -19,6 +19,7 @@ import typer
 from hsr_curate.config import PlanConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.verbs._config_options import config_options
+from hsr_curate.verbs._options import JsonOpt
 
 
 @config_options(PlanConfig, exclude={"embedder": "plan embeds with the embedder the skills were made with"})
@@ -36,7 +37,7 @@ def plan(
     ] = False,
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'plan' section.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing PLAN.json.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
     *,
     cfg: PlanConfig,
 ) -> None:

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from hsr_curate.console import out, print_json
+from hsr_curate.verbs._options import JsonOpt
 
 
 def _size(n: int) -> str:
@@ -35,7 +36,7 @@ def publish(
     endpoint: Annotated[
         str | None, typer.Option("--endpoint", help="Hub URL (default: $HF_ENDPOINT or huggingface.co).")
     ] = None,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Upload SUBSET (a LeRobot dataset from `retrieve`) with a card carrying the retrieval's provenance.
 

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from hsr_curate.console import out, print_json
+from hsr_curate.verbs._options import JsonOpt
 
 
 def report(
@@ -41,7 +42,7 @@ def report(
     camera: Annotated[
         str | None, typer.Option("--camera", help="Camera feature for thumbnails (default: the first).")
     ] = None,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Plan, skill map, retrieved episodes per subtask (thumbnails, kept frames, rerank cut),
     the target next to the retrieved data, and the methods side by side."""

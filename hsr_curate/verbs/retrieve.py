@@ -11,7 +11,7 @@ import typer
 from hsr_curate.config import RetrieveConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.verbs._config_options import ENGINE_FLAGS, config_flags, config_options
-from hsr_curate.verbs._options import InstructionKeysOpt, SuccessKeyOpt
+from hsr_curate.verbs._options import InstructionKeysOpt, JsonOpt, SuccessKeyOpt
 
 
 @config_options(RetrieveConfig, flags={"vision.camera": "--camera", **ENGINE_FLAGS})
@@ -40,7 +40,7 @@ def retrieve(
     config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'retrieve').")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it exists.")] = False,
     report: Annotated[bool, typer.Option("--report", help="Also write the retrieved-data report.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
     *,
     cfg: RetrieveConfig,
 ) -> None:
@@ -103,7 +103,7 @@ def encode(
         str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
     ] = None,
     retrain: Annotated[bool, typer.Option("--retrain", help="Ignore a cached encoder.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Train (or find in the cache) the behaviour VAE; with --features, encode the whole prior.
 

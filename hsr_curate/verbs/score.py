@@ -19,7 +19,7 @@ import typer
 from hsr_curate.config import ScoreConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.verbs._config_options import ENGINE_FLAGS, TEXT_ENGINE_EXCLUDED, config_options
-from hsr_curate.verbs._options import MappingOpt, SuccessKeyOpt
+from hsr_curate.verbs._options import JsonOpt, MappingOpt, SuccessKeyOpt
 
 
 @config_options(ScoreConfig, flags=ENGINE_FLAGS, exclude=TEXT_ENGINE_EXCLUDED)
@@ -36,7 +36,7 @@ def score(
     mapping: MappingOpt = None,
     success_key: SuccessKeyOpt = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
     *,
     cfg: ScoreConfig,
 ) -> None:

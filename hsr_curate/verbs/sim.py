@@ -12,6 +12,7 @@ from hsr_curate.config import GenerateConfig, SimEvalConfig, config_default
 from hsr_curate.console import out, print_json
 from hsr_curate.errors import HsrError
 from hsr_curate.verbs._config_options import config_options
+from hsr_curate.verbs._options import JsonOpt
 
 if TYPE_CHECKING:
     from hsr_curate.sim.eval import EvalResult
@@ -21,7 +22,6 @@ sim_app = typer.Typer(
 )
 
 Suite = Annotated[str, typer.Option("--suite", help="prior or targets.")]
-Json = Annotated[bool, typer.Option("--json", help="Machine-readable output.")]
 
 
 @sim_app.command("generate")
@@ -31,7 +31,7 @@ def generate_cmd(
     cfg: GenerateConfig,
     config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'generate').")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output.")] = False,
-    json_: Json = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Roll out the scripted experts and write a LeRobot v3 dataset (libero layout)."""
     from dataclasses import asdict
@@ -67,7 +67,7 @@ def eval_cmd(
     policy: Annotated[str, typer.Option(help="Checkpoint dir with policy.json, or 'expert' / 'noop'.")],
     cfg: SimEvalConfig,
     config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'eval').")] = None,
-    json_: Json = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Closed-loop success rate per task (mean ± std over seeds)."""
     from rich.table import Table
@@ -127,7 +127,7 @@ def show_cmd(
     seed: Annotated[int, typer.Option(help="Layout seed.")] = 0,
     image_size: Annotated[int, typer.Option(help="Frame size in pixels.")] = 128,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output.")] = False,
-    json_: Json = False,
+    json_: JsonOpt = False,
 ) -> None:
     """Save a strip of frames from one expert rollout of TASK."""
     from hsr_curate.sim.show import show
@@ -140,7 +140,7 @@ def show_cmd(
 
 
 @sim_app.command("tasks")
-def tasks_cmd(suite: Suite = "prior", json_: Json = False) -> None:
+def tasks_cmd(suite: Suite = "prior", json_: JsonOpt = False) -> None:
     """List a suite's tasks: name, scene, skills, instruction."""
     from rich.table import Table
 

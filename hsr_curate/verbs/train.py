@@ -17,6 +17,7 @@ import typer
 from hsr_curate.config import TrainConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.verbs._config_options import config_options
+from hsr_curate.verbs._options import JsonOpt
 
 
 @config_options(TrainConfig)
@@ -31,7 +32,7 @@ def train(
     ] = None,
     config: Annotated[Path | None, typer.Option(help="run.yaml with a 'train' section.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing run dir / unfinished run.")] = False,
-    json_: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    json_: JsonOpt = False,
     *,
     cfg: TrainConfig,
 ) -> None:
