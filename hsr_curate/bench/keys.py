@@ -39,17 +39,14 @@ def oracle_key(prior: str, spec: TaskSpec, first_subtask_only: bool = False) -> 
     return stable_hash(prior, "oracle", spec.name)  # the key existing bench dirs hold
 
 
-#: the methods whose retrieval ranks prior episodes with the language stage (hsr_curate.retrieve.language)
-RANKS_LANGUAGE = ("hsr", "language")
-
-
 def retrieve_key(
     prior: str, skills: str, rcfg: RetrieveConfig, plan_text: str, spec: TaskSpec, target_demos: int
 ) -> str:
     from hsr_curate.retrieve.language import RULES
+    from hsr_curate.retrieve.methods import get_method
 
     parts = [prior, skills, rcfg.model_dump(mode="json"), plan_text, spec.name, target_demos]
-    if rcfg.method in RANKS_LANGUAGE:  # a bench dir retrieved under an older rule re-retrieves
+    if get_method(rcfg.method).ranks_language:  # a bench dir retrieved under an older rule re-retrieves
         parts.append(("language-rules", RULES))
     return stable_hash(*parts)
 

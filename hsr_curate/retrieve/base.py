@@ -221,10 +221,13 @@ class RetrievalContext:
 
 @runtime_checkable
 class RetrievalMethod(Protocol):
-    """HSR and every baseline. ``decomposes``: whether the method reads the plan's subtasks."""
+    """HSR and every baseline. ``decomposes``: whether the method reads the plan's subtasks;
+    ``ranks_language``: whether it ranks episodes with the language stage (so its selection depends
+    on ``hsr_curate.retrieve.language.RULES``, which the bench's retrieval keys include)."""
 
     name: str
     decomposes: bool
+    ranks_language: bool
 
     def select(self, ctx: RetrievalContext) -> Selection: ...
 

@@ -76,6 +76,7 @@ class HSR:
 
     name = "hsr"
     decomposes = True
+    ranks_language = True
 
     def select(self, ctx: RetrievalContext) -> Selection:
         lang, stats = language_rows(ctx, ctx.queries())

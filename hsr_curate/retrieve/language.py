@@ -106,12 +106,13 @@ def language_stage(
         matched = best >= min_similarity
         if not matched:
             warn(f"subtask {q} '{text}' matches nothing in the prior (best similarity {best:.2f}); skipped")
-        valid = idx[q] >= 0
-        rows_q, sims_q = best_per_episode(*_rows_of(idx[q][valid], sim[q][valid], inv), owner, m)
         gate = gates[q] if gates is not None else None
         if matched and gate is not None and gate.any():
             cand = np.flatnonzero(gate[owner])
             rows_q, sims_q = best_per_episode(cand, (vecs @ qv[q])[inv[cand]], owner, m)
+        else:
+            valid = idx[q] >= 0
+            rows_q, sims_q = best_per_episode(*_rows_of(idx[q][valid], sim[q][valid], inv), owner, m)
         n_q = len(rows_q) if matched else 0
         per_query.append(
             {

@@ -11,7 +11,7 @@ import typer
 from hsr_curate.config import RetrieveConfig
 from hsr_curate.console import out, print_json
 from hsr_curate.verbs._config_options import ENGINE_FLAGS, config_flags, config_options
-from hsr_curate.verbs._options import InstructionKeysOpt, JsonOpt, SuccessKeyOpt
+from hsr_curate.verbs._options import InstructionKeysOpt, JsonOpt, MappingOpt, SuccessKeyOpt
 
 
 @config_options(RetrieveConfig, flags={"vision.camera": "--camera", **ENGINE_FLAGS})
@@ -31,9 +31,7 @@ def retrieve(
     skills: Annotated[
         Path | None, typer.Option("--skills", help="Skills dir (default: the plan's skills_dir).")
     ] = None,
-    mapping: Annotated[
-        str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
-    ] = None,
+    mapping: MappingOpt = None,
     instruction_keys: InstructionKeysOpt = None,
     success_key: SuccessKeyOpt = None,
     revision: Annotated[str | None, typer.Option("--revision", help="Hub revision of the prior.")] = None,
@@ -99,9 +97,7 @@ def encode(
     prior: Annotated[str, typer.Argument(help="Prior dataset: local root or Hub repo id.")],
     cfg: RetrieveConfig,
     config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'retrieve').")] = None,
-    mapping: Annotated[
-        str | None, typer.Option("--mapping", help="Feature mapping preset or YAML file.")
-    ] = None,
+    mapping: MappingOpt = None,
     retrain: Annotated[bool, typer.Option("--retrain", help="Ignore a cached encoder.")] = False,
     json_: JsonOpt = False,
 ) -> None:

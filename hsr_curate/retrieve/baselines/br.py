@@ -19,6 +19,7 @@ BEHAVIOUR_FEATURES = "behaviour VAE latent of (state, action)"
 class BehaviorRetrieval:
     name = "br"
     decomposes = False
+    ranks_language = False
 
     def select(self, ctx: RetrievalContext) -> Selection:
         budget, basis = baseline_budget(ctx)

@@ -19,6 +19,7 @@ from hsr_curate.retrieve.hsr import fraction_budget
 class FlowRetrieval:
     name = "flow"
     decomposes = False
+    ranks_language = False
 
     def select(self, ctx: RetrievalContext) -> Selection:
         v = ctx.vision("flow")

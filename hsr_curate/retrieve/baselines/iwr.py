@@ -52,6 +52,7 @@ def log_importance_weights(z: np.ndarray, z_target: np.ndarray, z_prior_sample: 
 class ImportanceWeightedRetrieval:
     name = "iwr"
     decomposes = False
+    ranks_language = False
 
     def select(self, ctx: RetrievalContext) -> Selection:
         budget, basis = fraction_budget(ctx, ctx.cfg.iwr_fraction)

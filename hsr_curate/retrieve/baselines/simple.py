@@ -18,6 +18,7 @@ from hsr_curate.retrieve.hsr import language_rows
 class RandomEpisodes:
     name = "random"
     decomposes = False
+    ranks_language = False
 
     def select(self, ctx: RetrievalContext) -> Selection:
         eps = ctx.prior_episodes
@@ -35,6 +36,7 @@ class RandomEpisodes:
 class AllEpisodes:
     name = "all"
     decomposes = False
+    ranks_language = False
 
     def select(self, ctx: RetrievalContext) -> Selection:
         return Selection(episode_rows(ctx.prior_episodes, "all"), {"features": "none (every episode)"})
@@ -43,6 +45,7 @@ class AllEpisodes:
 class LanguageOnly:
     name = "language"
     decomposes = False
+    ranks_language = True
 
     def select(self, ctx: RetrievalContext) -> Selection:
         rows, stats = language_rows(ctx, [ctx.demos.task])

@@ -126,6 +126,7 @@ def _features(ctx: RetrievalContext):
 class STRAP:
     name = "strap"
     decomposes = False
+    ranks_language = False
 
     def select(self, ctx: RetrievalContext) -> Selection:
         cfg = ctx.cfg
