@@ -215,6 +215,13 @@ def skill_name(members: Sequence[str], weights: Sequence[float] | None = None) -
     return " ".join(words) + (" + …" if compound > 0.5 * sum(w) else "")
 
 
+#: members are listed nearest-to-centroid first at this many decimals, equal ones in instruction
+#: order. Two instructions equally near their centroid (as in a skill of two equally weighted
+#: members) differ only in the float rounding of the CPU's BLAS kernels, and that rounding must
+#: not pick the skill's examples (it did: the golden ``skills.json`` changed with the CPU)
+SIMILARITY_DECIMALS = 4
+
+
 def describe(
     clustering: Clustering,
     episodes_per_instruction: dict[str, int] | None = None,
@@ -227,7 +234,7 @@ def describe(
     rows = []
     for j in range(clustering.k):
         mem = np.flatnonzero(clustering.labels == j)
-        order = mem[np.argsort(-clustering.similarity[mem], kind="stable")]
+        order = mem[np.lexsort((mem, -np.round(clustering.similarity[mem], SIMILARITY_DECIMALS)))]
         texts = [clustering.instructions[i] for i in order]
         n_ep = int(sum(eps.get(t, 0) for t in texts))
         n_fr = int(sum(frames.get(t, 0) for t in texts))

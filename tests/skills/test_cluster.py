@@ -91,3 +91,18 @@ def test_skill_name_merges_shared_words():
     assert skill_name(["turn on the stove"] * 3 + ["turn off the stove"]) == "turn on stove"
     assert skill_name(["turn on the stove", "switch off the stove"]) == "turn off/on stove"
     assert skill_name(["put the bowl in the basket", "put the mug on the plate"]) == "put … in/on …"
+
+
+def test_members_equally_near_the_centroid_list_in_instruction_order(embedder):
+    """A two-member skill's members are equally near its centroid; which one the CPU's float
+    rounding puts ahead must not decide the examples (the golden skills.json moved with the CPU)."""
+    texts = ["nudge the pot to the left side", "nudge the tomato sauce to the back side", "open the drawer"]
+    c = cluster_instructions(texts, embedder, k=2, seed=0)
+    pair = np.flatnonzero(c.labels == c.labels[0])
+    assert len(pair) == 2 and abs(c.similarity[pair[0]] - c.similarity[pair[1]]) < 1e-5
+    for eps in (3e-8, -3e-8):  # the rounding of one CPU, then of another
+        c.similarity[pair[0]] = c.similarity[pair[1]] + eps
+        row = describe(c)[int(c.labels[0])]
+        assert row["examples"][:2] == texts[:2] and row["instructions"][:2] == texts[:2]
+    c.similarity[pair[0]] = c.similarity[pair[1]] - 0.01  # a real difference still orders them
+    assert describe(c)[int(c.labels[0])]["examples"][:2] == texts[1::-1]
