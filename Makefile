@@ -57,12 +57,15 @@ $(SYS):
 	fi
 	@mkdir -p $(VENV) && touch $@
 
-# the suite runs on TEST_JOBS pytest-xdist workers (one per core of the 2-core target machine);
-# whole test files go to one worker, so module fixtures are built once
-TEST_JOBS ?= 2
+# the suite runs in one process: that is how CI has passed it. TEST_JOBS=2 runs it on two
+# pytest-xdist workers instead, whole files per worker in the order tests/conftest.py gives, and a
+# crashed worker ends the run (left to replace it, xdist can wait forever). The parallel run left
+# CI waiting past its 90-minute limit once, cause not found, so it is opt-in.
+TEST_JOBS ?= 1
+XDIST = $(if $(filter-out 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile --no-loadscopereorder --max-worker-restart 0)
 
 test: $(STAMP) $(SYS)
-	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile
+	$(PY) -m pytest -q $(XDIST)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check hsr_curate tests benchmarks examples

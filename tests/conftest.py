@@ -11,7 +11,9 @@ import os
 import tempfile
 from pathlib import Path
 
+import _watchdog
 import pytest
+from _watchdog import pytest_runtest_protocol  # noqa: F401  (a hook: pytest finds it here)
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -45,6 +47,7 @@ _gl_fallback()
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    _watchdog.pytest_configure(config)
     try:
         import torch
 
@@ -54,8 +57,9 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 #: files whose tests run for minutes (the README's commands as typed, a bench cell in a fresh
-#: process): collected first, so that ``make test``'s pytest-xdist workers (``--dist loadfile``)
-#: start them at once instead of ending the run on one busy worker
+#: process): collected first, so that ``make test TEST_JOBS=2``'s pytest-xdist workers start them
+#: at once instead of ending the run on one busy worker (its ``--no-loadscopereorder`` keeps this
+#: order; by default xdist sends the files with the most tests first)
 LONG_FILES = ("cli/test_readme.py", "bench/test_bench_cell.py")
 
 

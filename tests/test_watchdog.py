@@ -1,0 +1,57 @@
+"""The suite's hang watchdog (``tests/_watchdog.py``) ends a run stuck out of pytest-timeout's reach."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).parent
+
+STUCK = """
+import signal, time
+
+def test_stuck():
+    signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGALRM])  # as a native library may hold it
+    time.sleep(120)
+
+def test_after():
+    pass
+"""
+
+
+def test_a_stuck_test_ends_the_run_with_its_stack(tmp_path):
+    (tmp_path / "test_stuck.py").write_text(STUCK)
+    env = {**os.environ, "HSR_TEST_HANG_S": "3", "PYTHONPATH": str(HERE)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "pytest",
+        "-q",
+        "-p",
+        "_watchdog",
+        "-p",
+        "no:cacheprovider",
+        "-o",
+        "timeout=1",
+    ]
+    r = subprocess.run(
+        [*cmd, "test_stuck.py"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=100
+    )
+    assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "Timeout (0:00:03)!" in r.stderr and 'test_stuck.py", line 6 in test_stuck' in r.stderr, r.stderr[
+        -3000:
+    ]
+    assert "test_after" not in r.stdout  # the run ended there
+
+
+def test_each_test_gets_its_own_limit(tmp_path):
+    """Two 2 s tests under a 3 s limit: the limit is per test (re-armed), not per run."""
+    (tmp_path / "test_quick.py").write_text(
+        "import time\n\ndef test_a():\n    time.sleep(2)\n\ndef test_b():\n    time.sleep(2)\n"
+    )
+    env = {**os.environ, "HSR_TEST_HANG_S": "3", "PYTHONPATH": str(HERE)}
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "_watchdog", "-p", "no:cacheprovider", "test_quick.py"]
+    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=100)
+    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
