@@ -62,7 +62,7 @@ $(SYS):
 # crashed worker ends the run (left to replace it, xdist can wait forever). The parallel run left
 # CI waiting past its 90-minute limit once, cause not found, so it is opt-in.
 TEST_JOBS ?= 1
-XDIST = $(if $(filter-out 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile --no-loadscopereorder --max-worker-restart 0)
+XDIST = $(if $(filter-out 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder --max-worker-restart 0)
 
 test: $(STAMP) $(SYS)
 	$(PY) -m pytest -q $(XDIST)

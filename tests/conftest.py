@@ -58,7 +58,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 #: files whose tests run for minutes (the README's commands as typed, a bench cell in a fresh
 #: process): collected first, so that ``make test TEST_JOBS=2``'s pytest-xdist workers start them
-#: at once instead of ending the run on one busy worker (its ``--no-loadscopereorder`` keeps this
+#: at once instead of ending the run on one busy worker (its ``--no-loadscope-reorder`` keeps this
 #: order; by default xdist sends the files with the most tests first)
 LONG_FILES = ("cli/test_readme.py", "bench/test_bench_cell.py")
 
