@@ -21,37 +21,25 @@ def test_after():
 """
 
 
+def _pytest(cwd: Path, hang_s: str, *args: str) -> subprocess.CompletedProcess:
+    """A pytest run in ``cwd`` with only the watchdog loaded from this suite."""
+    env = {**os.environ, "HSR_TEST_HANG_S": hang_s, "PYTHONPATH": str(HERE)}
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "_watchdog", "-p", "no:cacheprovider", *args]
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=100)
+
+
 def test_a_stuck_test_ends_the_run_with_its_stack(tmp_path):
     (tmp_path / "test_stuck.py").write_text(STUCK)
-    env = {**os.environ, "HSR_TEST_HANG_S": "3", "PYTHONPATH": str(HERE)}
-    cmd = [
-        sys.executable,
-        "-m",
-        "pytest",
-        "-q",
-        "-p",
-        "_watchdog",
-        "-p",
-        "no:cacheprovider",
-        "-o",
-        "timeout=1",
-    ]
-    r = subprocess.run(
-        [*cmd, "test_stuck.py"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=100
-    )
+    r = _pytest(tmp_path, "3", "-o", "timeout=1", "test_stuck.py")  # pytest-timeout cannot fire
     assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
-    assert "Timeout (0:00:03)!" in r.stderr and 'test_stuck.py", line 6 in test_stuck' in r.stderr, r.stderr[
-        -3000:
-    ]
+    assert "Timeout (0:00:03)!" in r.stderr, r.stderr[-3000:]
+    assert 'test_stuck.py", line 6 in test_stuck' in r.stderr, r.stderr[-3000:]
     assert "test_after" not in r.stdout  # the run ended there
 
 
 def test_each_test_gets_its_own_limit(tmp_path):
-    """Two 2 s tests under a 3 s limit: the limit is per test (re-armed), not per run."""
-    (tmp_path / "test_quick.py").write_text(
-        "import time\n\ndef test_a():\n    time.sleep(2)\n\ndef test_b():\n    time.sleep(2)\n"
-    )
-    env = {**os.environ, "HSR_TEST_HANG_S": "3", "PYTHONPATH": str(HERE)}
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "_watchdog", "-p", "no:cacheprovider", "test_quick.py"]
-    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=100)
-    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
+    """Three 1.5 s tests under a 3 s limit: the limit is per test (re-armed), not per run."""
+    quick = "import time\n" + "".join(f"\ndef test_{n}():\n    time.sleep(1.5)\n" for n in "abc")
+    (tmp_path / "test_quick.py").write_text(quick)
+    r = _pytest(tmp_path, "3", "test_quick.py")
+    assert r.returncode == 0 and "3 passed" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
