@@ -11,9 +11,7 @@ import os
 import tempfile
 from pathlib import Path
 
-import _watchdog
 import pytest
-from _watchdog import pytest_runtest_protocol  # noqa: F401  (a hook: pytest finds it here)
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -47,7 +45,6 @@ _gl_fallback()
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    _watchdog.pytest_configure(config)
     try:
         import torch
 
