@@ -542,6 +542,15 @@ class BenchConfig(StageConfig):
         default=None, ge=1, description="Keep only the first N targets of the suite."
     )
     prior: Path | None = Field(default=None, description="Use this prior dataset instead of generating one.")
+    # the paper adapts a pretrained VLA; this is the embedded benchmark's stand-in for one
+    base_policy: Literal["none", "prior"] = Field(
+        default="none",
+        description="none: cells train from scratch; prior: every cell starts from one policy trained "
+        "on the whole prior under its own instructions (no target demos).",
+    )
+    base_steps: int = Field(
+        default=8000, ge=1, description="--base-policy prior: training steps of the base policy."
+    )
 
 
 #: Paper-CPU: the paper's whole protocol (10 targets x every method and plan ablation x 3 seeds x

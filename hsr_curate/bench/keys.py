@@ -51,6 +51,15 @@ def retrieve_key(
     return stable_hash(*parts)
 
 
-def train_key(retrieval: str | None, tcfg: TrainConfig, spec: TaskSpec, target_demos: int) -> str:
-    """A cell's checkpoint key; its evaluation's key adds the rollouts (:attr:`Cell.eval_key`)."""
-    return stable_hash(retrieval or "none", tcfg.model_dump(mode="json"), spec.name, target_demos)
+def base_key(prior: str, tcfg: TrainConfig) -> str:
+    """The base policy's key (``--base-policy prior``): the prior and its training config."""
+    return stable_hash(prior, "base", tcfg.model_dump(mode="json"))
+
+
+def train_key(
+    retrieval: str | None, tcfg: TrainConfig, spec: TaskSpec, target_demos: int, base: str | None = None
+) -> str:
+    """A cell's checkpoint key; its evaluation's key adds the rollouts (:attr:`Cell.eval_key`).
+    ``base``: the key of the base policy the cell starts from (None: from scratch, the old key)."""
+    parts = [retrieval or "none", tcfg.model_dump(mode="json"), spec.name, target_demos]
+    return stable_hash(*parts, *(() if base is None else (("base", base),)))

@@ -13,7 +13,7 @@ import pandas as pd
 
 RESULT_COLUMNS = [
     "method", "task", "seed", "success_rate", "progress", "episodes", "retrieved_frames", "pretrain_frames",
-    "train_steps", "target_demos", "oracle_input",
+    "train_steps", "target_demos", "oracle_input", "base_policy",
 ]  # fmt: skip
 BOOTSTRAP_SAMPLES = 10_000
 #: Fewer pairs give no CI: with n pairs a resample repeats one pair n times with probability
@@ -218,11 +218,21 @@ def same_data_caption(df: pd.DataFrame) -> str:
     )
 
 
+def base_caption(df: pd.DataFrame) -> str:
+    """What every row started from, when it was not a policy trained from scratch."""
+    if "base_policy" not in df or (df["base_policy"] == "none").all():
+        return ""
+    return (
+        "Every row finetunes one base policy, trained on the whole prior under its own instructions "
+        "with no target demos (`bench --base-policy prior`; its steps are in `bench_config.json`)."
+    )
+
+
 def results_markdown(df: pd.DataFrame) -> str:
     """``results.md``: Table I (success, then subtask progress), budgets, rows that trained on the
-    same data, and the paired difference."""
+    same data, what the rows started from, and the paired difference."""
     md = to_markdown(df)
-    for cap in (budget_caption(df), same_data_caption(df)):
+    for cap in (budget_caption(df), same_data_caption(df), base_caption(df)):
         if cap:
             md += "\n" + cap + "\n"
     if "progress" in df:

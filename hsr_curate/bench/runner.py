@@ -26,6 +26,7 @@ import pandas as pd
 
 from hsr_curate.bench.cells import CachedStep, Cell, copy_twin, init_worker, run_cell
 from hsr_curate.bench.keys import (
+    base_key,
     generation,
     oracle_key,
     plan_key,
@@ -95,7 +96,7 @@ def _set_threads(n: int) -> None:
 
 #: the kinds of cached step, in the order a run goes through them (``cluster+score`` is one step:
 #: both write the skills dir; ``copy`` gives a cell the result of its twin, :func:`copy_twin`)
-STEPS = ("generate", "cluster+score", "plan", "retrieve", "train", "eval", "copy", "report")
+STEPS = ("generate", "base", "cluster+score", "plan", "retrieve", "train", "eval", "copy", "report")
 
 
 @dataclass(frozen=True)
@@ -134,6 +135,7 @@ class Bench:
     def run(self) -> pd.DataFrame:
         """Every step in order; returns the results table."""
         self.generate()
+        self.base()
         if any(v.method not in (None, ORACLE) for v in self.variants):
             self.cluster_score()
             self.plan()
@@ -160,7 +162,8 @@ class Bench:
         if cfg.prior is not None:
             self.prior = Path(cfg.prior)
             self.prior_key = stable_hash(str(self.prior.resolve()))
-        elif all(v.method is None for v in self.variants):  # BC alone reads no prior
+        elif all(v.method is None for v in self.variants) and cfg.base_policy == "none":
+            # BC alone reads no prior
             self.prior, self.prior_key = self.out / "data" / "prior", "unused"
         else:
             self.prior, self.prior_key = self.out / "data" / "prior", prior_key(cfg)
@@ -179,6 +182,31 @@ class Bench:
                 ),
             )  # fmt: skip
             self.targets[spec.name] = tdir
+
+    # ---- base policy (--base-policy prior) --------------------------------------------------------
+    def base(self) -> None:
+        """Train the policy every cell starts from: the whole prior under its own instructions, the
+        way a VLA is pretrained on many tasks before it is adapted. It reads no target demos and no
+        benchmark ground truth, and every method (BC and the oracle too) finetunes the same one."""
+        from hsr_curate.train.two_stage import train
+
+        cfg = self.cfg
+        self.base_dir: Path | None = None
+        self.base_key: str | None = None
+        if cfg.base_policy == "none":
+            return
+        tcfg = TrainConfig(
+            mode="bc", obs=cfg.obs, image_size=cfg.image_size, encoder=cfg.encoder, seed=cfg.data_seed,
+            pretrain_steps=0, finetune_steps=cfg.base_steps, threads=cfg.threads,
+            **({"batch_size": cfg.batch_size} if cfg.batch_size is not None else {}),
+        )  # fmt: skip
+        self.base_dir = self.out / "base"
+        self.base_key = base_key(self.prior_key, tcfg)
+        self._step(
+            "base", self.base_dir, self.base_key,
+            lambda p: train(self.prior, None, tcfg, p, overwrite=True, show_progress=True),
+            note=f"training the base policy on the whole prior ({cfg.base_steps} steps)",
+        )  # fmt: skip
 
     # ---- cluster + score (one step: both write the same skills dir) -------------------------------
     def cluster_score(self) -> None:
@@ -273,13 +301,18 @@ class Bench:
                         mode=v.train_mode, seed=seed, obs=cfg.obs, image_size=cfg.image_size,
                         encoder=cfg.encoder, threads=cfg.cell_threads, **overrides,
                     )  # fmt: skip
-                    train_config = tcfg.model_dump(mode="json")
                     run_dir = self.out / "runs" / v.name / spec.name / f"seed{seed}"
-                    run_key = train_key(r.key if r else None, tcfg, spec, cfg.target_demos)
+                    # keys hash the base policy's content key, not its path (a moved bench dir stays cached)
+                    run_key = train_key(r.key if r else None, tcfg, spec, cfg.target_demos, self.base_key)
                     data = (r.data_key if r else "none") or run_key
+                    base = () if self.base_key is None else (("base", self.base_key),)
                     twin = stable_hash(
-                        data, train_config, spec.name, cfg.target_demos, cfg.episodes, cfg.suite
-                    )
+                        data, tcfg.model_dump(mode="json"), spec.name, cfg.target_demos, cfg.episodes,
+                        cfg.suite, *base,
+                    )  # fmt: skip
+                    if self.base_dir is not None:
+                        tcfg = tcfg.model_copy(update={"pretrained": str(self.base_dir.resolve())})
+                    train_config = tcfg.model_dump(mode="json")
                     cell = Cell(
                         variant=v.name, task=spec.name, seed=seed, suite=cfg.suite,
                         target_dir=str(self.targets[spec.name]), retrieval_dir=str(r.path) if r else None,
@@ -388,6 +421,7 @@ def results_table(
                 "train_steps": tc.pretrain_steps + tc.finetune_steps,
                 "target_demos": cfg.target_demos,
                 "oracle_input": v.oracle_input,
+                "base_policy": cfg.base_policy,
                 # equal in two rows: the same frames, config and rollouts (one trained, one copied)
                 "training_data": c.twin_key,
             }

@@ -270,6 +270,9 @@ def train(
     )
     sets = {n: sets[n] for n in used}
     key = stable_hash(config.model_dump(mode="json"), {n: s.fingerprint() for n, s in sets.items()})
+    if config.pretrained and Path(config.pretrained).is_dir():
+        # the checkpoint's content, not only its path: a retrained base never resumes a stale run
+        key = stable_hash(key, file_fingerprint(Path(config.pretrained)))
     work = work_dir_for(out)
     _prepare_work_dir(work, key, overwrite)
     t0 = time.perf_counter()

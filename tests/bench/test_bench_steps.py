@@ -132,3 +132,45 @@ def test_the_language_rule_keys_only_language_ranked_retrievals(monkeypatch):
     after = keys()
     assert before["hsr"] != after["hsr"] and before["language"] != after["language"]
     assert before["br"] == after["br"]
+
+
+def test_base_policy_is_trained_once_and_every_cell_starts_from_it(sim_prior: Path, tmp_path: Path) -> None:
+    """``--base-policy prior``: one policy trained on the whole prior, which each cell finetunes
+    (its normalisation is the base's, fit on the prior, not the target's); a change to the base
+    retrains it and every cell, and ``none`` keeps the from-scratch cells' keys."""
+    from hsr_curate.bench import runner
+    from hsr_curate.bench.keys import train_key
+    from hsr_curate.cache import stable_hash
+    from hsr_curate.config import BENCH_PRESETS, BenchConfig, TrainConfig
+    from hsr_curate.sim.tasks import get_suite
+
+    tiny = {**BENCH_PRESETS["tiny"], "prior": sim_prior, "methods": ["bc"]}
+    cfg = BenchConfig(**tiny, base_policy="prior", base_steps=30)
+    first = runner.run_steps(cfg, tmp_path)
+    cell = tmp_path / "runs" / "bc" / TASK / "seed0"
+    assert _ran(first)[:2] == [("generate", f"data/targets/{TASK}-5"), ("base", "base")]
+    base_run = json.loads((tmp_path / "base" / "run.json").read_text())
+    assert base_run["total_steps"] == 30 and base_run["stages"][0]["datasets"]["target"]["episodes"] > 5
+    assert json.loads((cell / "run.json").read_text())["config"]["pretrained"] == str(
+        (tmp_path / "base").resolve()
+    )
+    norm = json.loads((cell / "normalization.json").read_text())
+    assert norm == json.loads((tmp_path / "base" / "normalization.json").read_text())
+    assert first.results["base_policy"].tolist() == ["prior"]
+    assert "base policy" in (tmp_path / "results.md").read_text()
+
+    assert _ran(runner.run_steps(cfg, tmp_path)) == []
+    longer = runner.run_steps(cfg.model_copy(update={"base_steps": 40}), tmp_path)
+    assert [k for k, _ in _ran(longer)] == ["base", "train", "eval", "report"]
+
+    scratch = runner.run_steps(BenchConfig(**tiny), tmp_path / "scratch")
+    assert "base" not in {k for k, _ in _ran(scratch)} and not (tmp_path / "scratch" / "base").exists()
+    own = tmp_path / "scratch" / "runs" / "bc" / TASK / "seed0"
+    assert json.loads((own / "normalization.json").read_text()) != norm
+    assert scratch.results["base_policy"].tolist() == ["none"]
+    assert "base policy" not in (tmp_path / "scratch" / "results.md").read_text()
+    # from scratch, a cell's key is the one bench dirs made before the option hold
+    spec = next(s for s in get_suite("targets") if s.name == TASK)
+    tcfg = TrainConfig(mode="bc", obs="lowdim")
+    assert train_key("r", tcfg, spec, 5) == stable_hash("r", tcfg.model_dump(mode="json"), TASK, 5)
+    assert train_key("r", tcfg, spec, 5) != train_key("r", tcfg, spec, 5, "b")
