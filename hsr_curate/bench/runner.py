@@ -129,8 +129,10 @@ class Bench:
             specs = specs[: cfg.max_targets]
         self.specs: list[TaskSpec] = specs
         self.variants: list[Variant] = variants(cfg.methods, cfg.ablations)
-        self.train_defaults = TrainConfig(obs=cfg.obs)
         self.results: pd.DataFrame | None = None
+        # set by base() with --base-policy prior: the policy every cell starts from, and its step key
+        self.base_dir: Path | None = None
+        self.base_key: str | None = None
 
     def run(self) -> pd.DataFrame:
         """Every step in order; returns the results table."""
@@ -191,8 +193,6 @@ class Bench:
         from hsr_curate.train.two_stage import train
 
         cfg = self.cfg
-        self.base_dir: Path | None = None
-        self.base_key: str | None = None
         if cfg.base_policy == "none":
             return
         tcfg = TrainConfig(
