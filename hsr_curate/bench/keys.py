@@ -56,10 +56,16 @@ def base_key(prior: str, tcfg: TrainConfig) -> str:
     return stable_hash(prior, "base", tcfg.model_dump(mode="json"))
 
 
+def with_base(base: str | None) -> tuple:
+    """The key part for the base policy a cell starts from: none from scratch, so a cell trained
+    from scratch keeps the key bench dirs made before ``--base-policy`` hold."""
+    return () if base is None else (("base", base),)
+
+
 def train_key(
     retrieval: str | None, tcfg: TrainConfig, spec: TaskSpec, target_demos: int, base: str | None = None
 ) -> str:
     """A cell's checkpoint key; its evaluation's key adds the rollouts (:attr:`Cell.eval_key`).
-    ``base``: the key of the base policy the cell starts from (None: from scratch, the old key)."""
+    ``base``: the key of the base policy the cell starts from (None: from scratch)."""
     parts = [retrieval or "none", tcfg.model_dump(mode="json"), spec.name, target_demos]
-    return stable_hash(*parts, *(() if base is None else (("base", base),)))
+    return stable_hash(*parts, *with_base(base))

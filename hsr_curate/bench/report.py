@@ -11,10 +11,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-RESULT_COLUMNS = [
-    "method", "task", "seed", "success_rate", "progress", "episodes", "retrieved_frames", "pretrain_frames",
-    "train_steps", "target_demos", "oracle_input", "base_policy",
-]  # fmt: skip
 BOOTSTRAP_SAMPLES = 10_000
 #: Fewer pairs give no CI: with n pairs a resample repeats one pair n times with probability
 #: n^(1-n) (11 % for 3 pairs, 1.6 % for 4), so the 2.5 % tails would be single pairs, and one pair

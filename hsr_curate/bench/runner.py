@@ -35,6 +35,7 @@ from hsr_curate.bench.keys import (
     skills_key,
     target_key,
     train_key,
+    with_base,
 )
 from hsr_curate.bench.oracle import write_oracle
 from hsr_curate.bench.variants import ORACLE, Variant, variants
@@ -292,6 +293,7 @@ class Bench:
         cfg = self.cfg
         given = ("pretrain_steps", "finetune_steps", "batch_size", "retrieved_task")
         overrides = {k: getattr(cfg, k) for k in given if getattr(cfg, k) is not None}
+        pretrained = None if self.base_dir is None else str(self.base_dir.resolve())
         out = []
         for v in self.variants:
             for spec in self.specs:
@@ -305,14 +307,11 @@ class Bench:
                     # keys hash the base policy's content key, not its path (a moved bench dir stays cached)
                     run_key = train_key(r.key if r else None, tcfg, spec, cfg.target_demos, self.base_key)
                     data = (r.data_key if r else "none") or run_key
-                    base = () if self.base_key is None else (("base", self.base_key),)
                     twin = stable_hash(
                         data, tcfg.model_dump(mode="json"), spec.name, cfg.target_demos, cfg.episodes,
-                        cfg.suite, *base,
+                        cfg.suite, *with_base(self.base_key),
                     )  # fmt: skip
-                    if self.base_dir is not None:
-                        tcfg = tcfg.model_copy(update={"pretrained": str(self.base_dir.resolve())})
-                    train_config = tcfg.model_dump(mode="json")
+                    train_config = {**tcfg.model_dump(mode="json"), "pretrained": pretrained}
                     cell = Cell(
                         variant=v.name, task=spec.name, seed=seed, suite=cfg.suite,
                         target_dir=str(self.targets[spec.name]), retrieval_dir=str(r.path) if r else None,
