@@ -543,10 +543,11 @@ class BenchConfig(StageConfig):
     )
     prior: Path | None = Field(default=None, description="Use this prior dataset instead of generating one.")
     # the paper adapts a pretrained VLA; this is the embedded benchmark's stand-in for one
-    base_policy: Literal["none", "prior"] = Field(
+    base_policy: Literal["none", "prior"] | Path = Field(
         default="none",
         description="none: cells train from scratch; prior: every cell starts from one policy trained "
-        "on the whole prior under its own instructions (no target demos).",
+        "on the whole prior under its own instructions (no target demos); or a bundled checkpoint "
+        "dir (`train --out`) every cell starts from (write ./prior for a dir named prior).",
     )
     base_steps: int = Field(
         default=8000, ge=1, description="--base-policy prior: training steps of the base policy."

@@ -81,11 +81,11 @@ def test_bench_verb_applies_preset_then_yaml_then_flags(tmp_path: Path, monkeypa
 
     seen = {}
 
-    def fake_run_bench(cfg, out):
+    def fake_run_steps(cfg, out):
         seen["cfg"] = cfg
         raise KeyboardInterrupt  # stop before any work (the verb maps it to exit 130)
 
-    monkeypatch.setattr(runner, "run_bench", fake_run_bench)
+    monkeypatch.setattr(runner, "run_steps", fake_run_steps)
     f = tmp_path / "run.yaml"
     f.write_text("bench:\n  episodes: 7\n  seeds: [4, 5]\n")
     invoke("bench", "--preset", "tiny", "--config", str(f), "--seeds", "9", "--out", str(tmp_path / "b"))

@@ -7,6 +7,9 @@ These are the expressions the bench has always hashed: changing one recomputes e
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 from hsr_curate.cache import stable_hash
 from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveConfig, ScoreConfig, TrainConfig
 from hsr_curate.sim.tasks import TaskSpec
@@ -54,6 +57,16 @@ def retrieve_key(
 def base_key(prior: str, tcfg: TrainConfig) -> str:
     """The base policy's key (``--base-policy prior``): the prior and its training config."""
     return stable_hash(prior, "base", tcfg.model_dump(mode="json"))
+
+
+def checkpoint_key(path: Path) -> str:
+    """The key of a base policy given as a checkpoint dir (``--base-policy DIR``): the bytes of its
+    checkpoint files, not its path or times, so a copied checkpoint keeps every cell cached and a
+    retrained one (same path, new weights) retrains them."""
+    from hsr_curate.train.policy import CHECKPOINT_FILES
+
+    digests = [(n, hashlib.sha256((Path(path) / n).read_bytes()).hexdigest()) for n in CHECKPOINT_FILES]
+    return stable_hash("checkpoint", digests)
 
 
 def with_base(base: str | None) -> tuple:

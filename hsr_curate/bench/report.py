@@ -218,6 +218,9 @@ def base_caption(df: pd.DataFrame) -> str:
     """What every row started from, when it was not a policy trained from scratch."""
     if "base_policy" not in df or (df["base_policy"] == "none").all():
         return ""
+    base = str(df["base_policy"].iloc[0])
+    if base != "prior":
+        return f"Every row finetunes the base policy `{base}` (`bench --base-policy {base}`)."
     return (
         "Every row finetunes one base policy, trained on the whole prior under its own instructions "
         "with no target demos (`bench --base-policy prior`; its steps are in `bench_config.json`)."
@@ -269,15 +272,17 @@ def bar_chart(df: pd.DataFrame, out: Path) -> Path:
     return out
 
 
-def timings_table(path: Path):
-    """A rich table of ``timings.json`` (seconds per stage)."""
-    import json
-
+def timings_table(record: dict):
+    """A rich table of one bench run's times (a ``timings-history.jsonl`` line): seconds per stage,
+    and how many of its steps ran and how many came from the cache (a cached stage takes ~0 s)."""
     from rich.table import Table
 
-    t = Table("stage", "seconds", "minutes", title="bench time per stage")
-    for name, s in json.loads(Path(path).read_text()).items():
-        t.add_row(name, f"{s:,.1f}", f"{s / 60:.1f}")
+    ran, cached = record.get("ran", {}), record.get("cached", {})
+    t = Table("stage", "seconds", "minutes", "steps run", "cached", title="bench time per stage (this run)")
+    for name, s in record["seconds"].items():
+        wall = name.endswith("(wall)")
+        counts = ("", "") if wall else (str(ran.get(name, 0)), str(cached.get(name, 0)))
+        t.add_row(name, f"{s:,.1f}", f"{s / 60:.1f}", *counts)
     return t
 
 

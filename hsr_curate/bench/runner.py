@@ -24,9 +24,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from hsr_curate import __version__
 from hsr_curate.bench.cells import CachedStep, Cell, copy_twin, init_worker, run_cell
 from hsr_curate.bench.keys import (
     base_key,
+    checkpoint_key,
     generation,
     oracle_key,
     plan_key,
@@ -55,9 +57,15 @@ def _log(msg: str) -> None:
 
 @dataclass
 class Timings:
-    """Seconds per step kind; cells' train/eval are summed over workers (CPU-seconds of those steps)."""
+    """Seconds per step kind; cells' train/eval are summed over workers (CPU-seconds of those steps).
+
+    ``ran`` / ``cached`` count the steps of each kind this run computed / found in the cache, so a
+    near-zero time reads as "cached", not as "fast".
+    """
 
     steps: dict[str, float] = field(default_factory=dict)
+    ran: dict[str, int] = field(default_factory=dict)
+    cached: dict[str, int] = field(default_factory=dict)
 
     @contextmanager
     def timed(self, name: str) -> Iterator[None]:
@@ -69,6 +77,27 @@ class Timings:
 
     def add(self, name: str, seconds: float) -> None:
         self.steps[name] = self.steps.get(name, 0.0) + seconds
+
+    def count(self, kind: str, ran: bool) -> None:
+        counts = self.ran if ran else self.cached
+        counts[kind] = counts.get(kind, 0) + 1
+
+    def ordered(self) -> dict[str, float]:
+        """Seconds of every kind that ran or was cached, in :data:`STEPS` order, then the wall times."""
+        kinds = [k for k in STEPS if k in self.steps or k in self.ran or k in self.cached]
+        return {**{k: self.steps.get(k, 0.0) for k in kinds}, **self.steps}
+
+    def record(self) -> dict:
+        """This run's line of ``timings-history.jsonl``."""
+        from datetime import UTC, datetime
+
+        return {
+            "finished": datetime.now(UTC).isoformat(timespec="seconds"),
+            "version": __version__,
+            "seconds": {k: round(s, 1) for k, s in self.ordered().items()},
+            "ran": dict(self.ran),
+            "cached": dict(self.cached),
+        }
 
 
 @dataclass
@@ -94,6 +123,9 @@ def _set_threads(n: int) -> None:
     except ImportError:  # pragma: no cover - faiss is a dependency
         pass
 
+
+#: one line per bench run over a BENCH_DIR: its times and how many steps of each kind ran / were cached
+HISTORY = "timings-history.jsonl"
 
 #: the kinds of cached step, in the order a run goes through them (``cluster+score`` is one step:
 #: both write the skills dir; ``copy`` gives a cell the result of its twin, :func:`copy_twin`)
@@ -131,9 +163,13 @@ class Bench:
         self.specs: list[TaskSpec] = specs
         self.variants: list[Variant] = variants(cfg.methods, cfg.ablations)
         self.results: pd.DataFrame | None = None
-        # set by base() with --base-policy prior: the policy every cell starts from, and its step key
+        # the policy every cell starts from and its key: a checkpoint given as --base-policy DIR
+        # (checked here, before any step writes), or the one base() trains with --base-policy prior
         self.base_dir: Path | None = None
         self.base_key: str | None = None
+        if isinstance(cfg.base_policy, Path):
+            self.base_dir = check_base_checkpoint(cfg.base_policy, cfg.obs)
+            self.base_key = checkpoint_key(cfg.base_policy)
 
     def run(self) -> pd.DataFrame:
         """Every step in order; returns the results table."""
@@ -154,8 +190,11 @@ class Bench:
         if note and not st.done:
             _log(note)
         with self.timings.timed(kind) if kind != "report" else contextlib.nullcontext():
-            if st.run(build):
-                self.ran.append(StepRun(kind, str(path.relative_to(self.out))))
+            ran = st.run(build)
+        if ran:
+            self.ran.append(StepRun(kind, str(path.relative_to(self.out))))
+        if kind != "report":
+            self.timings.count(kind, ran)
 
     # ---- generate -------------------------------------------------------------------------------
     def generate(self) -> None:
@@ -165,8 +204,8 @@ class Bench:
         if cfg.prior is not None:
             self.prior = Path(cfg.prior)
             self.prior_key = stable_hash(str(self.prior.resolve()))
-        elif all(v.method is None for v in self.variants) and cfg.base_policy == "none":
-            # BC alone reads no prior
+        elif all(v.method is None for v in self.variants) and cfg.base_policy != "prior":
+            # BC alone reads no prior (nor does a base policy given as a checkpoint)
             self.prior, self.prior_key = self.out / "data" / "prior", "unused"
         else:
             self.prior, self.prior_key = self.out / "data" / "prior", prior_key(cfg)
@@ -186,15 +225,16 @@ class Bench:
             )  # fmt: skip
             self.targets[spec.name] = tdir
 
-    # ---- base policy (--base-policy prior) --------------------------------------------------------
+    # ---- base policy (--base-policy prior | DIR) -----------------------------------------------------
     def base(self) -> None:
-        """Train the policy every cell starts from: the whole prior under its own instructions, the
-        way a VLA is pretrained on many tasks before it is adapted. It reads no target demos and no
-        benchmark ground truth, and every method (BC and the oracle too) finetunes the same one."""
+        """The policy every cell starts from. ``prior``: train it on the whole prior under its own
+        instructions, the way a VLA is pretrained on many tasks before it is adapted; it reads no
+        target demos and no benchmark ground truth. A checkpoint dir: use that one, as it is. Every
+        method (BC and the oracle too) finetunes the same base."""
         from hsr_curate.train.two_stage import train
 
         cfg = self.cfg
-        if cfg.base_policy == "none":
+        if cfg.base_policy != "prior":  # none, or a checkpoint dir (set in __init__)
             return
         tcfg = TrainConfig(
             mode="bc", obs=cfg.obs, image_size=cfg.image_size, encoder=cfg.encoder, seed=cfg.data_seed,
@@ -326,6 +366,9 @@ class Bench:
         """Train and evaluate every cell not already cached, on ``jobs`` processes; run_dir -> eval."""
         done = {c.run_dir: ev for c in cells if (ev := c.cached_eval()) is not None}
         todo = [c for c in cells if c.run_dir not in done]
+        for _ in done:
+            self.timings.count("train", False)
+            self.timings.count("eval", False)
         # cells with the same inputs under two names (e.g. two plans that retrieve the same frames)
         # train once; the others get a copy of the result (a finished cell is the preferred source)
         source: dict[str, Cell] = {}
@@ -341,6 +384,7 @@ class Bench:
             src = source[c.twin_key]
             done[c.run_dir] = copy_twin(src, c, same_as=str(Path(src.run_dir).relative_to(self.out)))
             self.ran.append(StepRun("copy", str(Path(c.run_dir).relative_to(self.out))))
+            self.timings.count("copy", True)
         return done
 
     def _train_and_evaluate(self, todo: list[Cell], done: dict[str, dict]) -> None:
@@ -359,6 +403,8 @@ class Bench:
                     self.timings.add(k, s)
                 rel = str(Path(c["run_dir"]).relative_to(self.out))
                 self.ran += [StepRun(kind, rel) for kind in res["ran"]]
+                for kind in ("train", "eval"):
+                    self.timings.count(kind, kind in res["ran"])
                 bar.update(task, advance=1, status=f"{c['variant']} {c['task']} s{c['seed']}: "
                                                    f"{100 * res['eval']['success_rate']:.0f}%")  # fmt: skip
 
@@ -420,7 +466,7 @@ def results_table(
                 "train_steps": tc.pretrain_steps + tc.finetune_steps,
                 "target_demos": cfg.target_demos,
                 "oracle_input": v.oracle_input,
-                "base_policy": cfg.base_policy,
+                "base_policy": str(cfg.base_policy),
                 # equal in two rows: the same frames, config and rollouts (one trained, one copied)
                 "training_data": c.twin_key,
             }
@@ -440,6 +486,25 @@ def _describe_retrieval(rdir: Path, key: str, train_mode: str) -> Retrieval:
     return Retrieval(rdir, key, frames, pretrain, training_data_key(rdir))
 
 
+def check_base_checkpoint(path: Path, obs: str) -> Path:
+    """``path`` when it is a bundled checkpoint for the bench's observations, else one error line
+    naming the file and field (before any cell starts, not in the first worker)."""
+    from hsr_curate.errors import ConfigError, DataError
+    from hsr_curate.train.policy import CHECKPOINT_FILES, POLICY_TYPE
+
+    missing = [n for n in CHECKPOINT_FILES if not (path / n).is_file()]
+    if missing:
+        raise DataError(f"{path / missing[0]}: --base-policy is not a bundled checkpoint dir (file missing)")
+    pj = path / "policy.json"
+    meta = json.loads(pj.read_text())
+    if meta.get("type") != POLICY_TYPE:
+        raise DataError(f"{pj}: field 'type' is {meta.get('type')!r}, expected '{POLICY_TYPE}'")
+    base_obs = meta.get("config", {}).get("obs", "image")  # a checkpoint without the key is "image"
+    if base_obs != obs:
+        raise ConfigError(f"{pj}: field 'config.obs' is '{base_obs}', the bench's obs is '{obs}'")
+    return path
+
+
 def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
     """Run the experiment into ``out`` and return the results table (also written to disk)."""
     return run_steps(cfg, out).results
@@ -448,16 +513,20 @@ def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:
 def run_steps(cfg: BenchConfig, out: str | Path) -> Bench:
     """:func:`run_bench`, returning the :class:`Bench` (its ``results``, ``ran``, ``timings``)."""
     out = Path(out)
+    t_start = time.perf_counter()
+    b = Bench(cfg, out)  # checks the tasks and the base policy before anything is written
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "bench_config.json", cfg.model_dump_json(indent=2))
     _set_threads(cfg.threads)
-    t_start = time.perf_counter()
-    b = Bench(cfg, out)
     b.run()
     b.timings.add("total (wall)", time.perf_counter() - t_start)
-    write_text_atomic(
-        out / "timings.json", json.dumps({k: round(s, 1) for k, s in b.timings.steps.items()}, indent=2)
-    )
+    record = b.timings.record()
+    write_text_atomic(out / "timings.json", json.dumps(record["seconds"], indent=2))
+    # timings.json is this run's; the history keeps every run's, so a re-run from the cache (near-zero
+    # times) does not lose what the computing runs took
+    history = out / HISTORY
+    old = history.read_text() if history.is_file() else ""
+    write_text_atomic(history, old + json.dumps(record) + "\n")
     return b
 
 

@@ -252,6 +252,10 @@ def chunk_loss(pred, target, valid, kind: str = "l1"):
 
 
 # ---- checkpoints --------------------------------------------------------------------------------
+#: what a bundled checkpoint dir holds (everything else there, e.g. run.json, describes the run)
+CHECKPOINT_FILES = ("policy.json", "model.safetensors", "normalization.json")
+
+
 def save_checkpoint(
     out: Path, model, cfg: BundledConfig, norm: Normalizer, extra: dict | None = None
 ) -> None:
@@ -277,7 +281,7 @@ def read_checkpoint(path: Path) -> tuple[Any, BundledConfig, Normalizer, dict]:
     meta = json.loads(pj.read_text())
     if meta.get("type") != POLICY_TYPE:
         raise DataError(f"{pj}: field 'type' is {meta.get('type')!r}, expected '{POLICY_TYPE}'")
-    for name in ("model.safetensors", "normalization.json"):
+    for name in CHECKPOINT_FILES[1:]:
         if not (path / name).is_file():
             raise DataError(f"{path / name}: missing from checkpoint")
     try:

@@ -48,29 +48,31 @@ def bench(
     """Generate → cluster → score → plan → retrieve → train → eval for every method and target.
 
     Writes results.csv (method, task, seed, success_rate, progress, retrieved_frames, ...), results.md
-    (Table I, budgets, the paired difference HSR − best baseline with a bootstrap CI), results.png and
-    timings.json. Precedence: defaults < --preset < --config < flags.
+    (Table I, budgets, the paired difference HSR − best baseline with a bootstrap CI), results.png,
+    timings.json (this run's seconds per stage) and timings-history.jsonl (a line per run: its times,
+    and how many steps of each stage it computed or found cached).
+    Precedence: defaults < --preset < --config < flags.
     """
     from rich.markdown import Markdown
 
     from hsr_curate.bench.report import compare_with_record, timings_table
-    from hsr_curate.bench.runner import run_bench
+    from hsr_curate.bench.runner import HISTORY, run_steps
     from hsr_curate.console import out as console
     from hsr_curate.console import print_json
 
     if compare is not None and not compare.is_file():
         raise HsrError(f"{compare}: --compare file not found")
-    df = run_bench(cfg, out)
+    b = run_steps(cfg, out)
+    df, timings = b.results, b.timings.record()
     comparison = compare_with_record(df, compare) if compare is not None else None
     if json_:
-        import json
-
-        timings = json.loads((out / "timings.json").read_text())
-        print_json({"out": str(out), "results": df.to_dict(orient="records"), "timings": timings,
+        print_json({"out": str(out), "results": df.to_dict(orient="records"), "timings": timings["seconds"],
+                    "steps": {"ran": timings["ran"], "cached": timings["cached"]},
                     "comparison": comparison})  # fmt: skip
         return
     console.print(Markdown((out / "results.md").read_text()))
-    console.print(timings_table(out / "timings.json"))
+    console.print(timings_table(timings))
+    console.print(f"every run's times: {out / HISTORY}")
     if comparison is not None:
         console.print(Markdown(comparison["markdown"]))
     console.print(f"results: {out / 'results.md'}, {out / 'results.csv'}, {out / 'results.png'}")

@@ -174,3 +174,54 @@ def test_base_policy_is_trained_once_and_every_cell_starts_from_it(sim_prior: Pa
     tcfg = TrainConfig(mode="bc", obs="lowdim")
     assert train_key("r", tcfg, spec, 5) == stable_hash("r", tcfg.model_dump(mode="json"), TASK, 5)
     assert train_key("r", tcfg, spec, 5) != train_key("r", tcfg, spec, 5, "b")
+
+
+def test_a_checkpoint_dir_as_base_policy(sim_prior: Path, tmp_path: Path) -> None:
+    """``--base-policy DIR``: every cell starts from that checkpoint, keyed by its bytes (a copy
+    elsewhere is the same base, a changed one retrains), and a dir that is not a checkpoint for the
+    bench's observations stops the bench with one line naming the file and field."""
+    import hashlib
+    import shutil
+
+    import pytest
+
+    from hsr_curate.bench import runner
+    from hsr_curate.config import BENCH_PRESETS, BenchConfig
+    from hsr_curate.errors import HsrError
+
+    tiny = {**BENCH_PRESETS["tiny"], "prior": sim_prior, "methods": ["bc"]}
+    trained = runner.run_steps(BenchConfig(**tiny, base_policy="prior", base_steps=30), tmp_path / "a")
+    assert ("base", "base") in _ran(trained)
+    given = tmp_path / "elsewhere" / "my-base"
+    shutil.copytree(tmp_path / "a" / "base", given)
+    cfg = BenchConfig(**tiny, base_policy=str(given))
+    assert cfg.base_policy == given and BenchConfig(base_policy="prior").base_policy == "prior"
+    b = runner.run_steps(cfg, tmp_path / "b")
+    assert "base" not in {k for k, _ in _ran(b)} and not (tmp_path / "b" / "base").exists()
+    cell = Path("runs") / "bc" / TASK / "seed0"
+    assert json.loads((tmp_path / "b" / cell / "run.json").read_text())["config"]["pretrained"] == str(
+        given.resolve()
+    )
+
+    def weights(d: Path) -> str:
+        return hashlib.sha256((d / cell / "model.safetensors").read_bytes()).hexdigest()
+
+    assert weights(tmp_path / "b") == weights(tmp_path / "a")  # the same base, the same cell
+    assert b.results["base_policy"].tolist() == [str(given)]
+    assert f"base policy `{given}`" in (tmp_path / "b" / "results.md").read_text()
+
+    moved = shutil.move(given, tmp_path / "moved")
+    again = runner.run_steps(cfg.model_copy(update={"base_policy": Path(moved)}), tmp_path / "b")
+    assert _ran(again) == [("report", "results.csv")]  # nothing retrained; the table names the new path
+    shutil.copy(tmp_path / "b" / cell / "model.safetensors", Path(moved) / "model.safetensors")  # new weights
+    changed = runner.run_steps(cfg.model_copy(update={"base_policy": Path(moved)}), tmp_path / "b")
+    assert [k for k, _ in _ran(changed)] == ["train", "eval", "report"]
+
+    with pytest.raises(HsrError, match=r"nope/policy.json: --base-policy is not a bundled checkpoint"):
+        runner.run_steps(cfg.model_copy(update={"base_policy": tmp_path / "nope"}), tmp_path / "c")
+    meta = json.loads((Path(moved) / "policy.json").read_text())
+    meta["config"]["obs"] = "image"
+    (Path(moved) / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(HsrError, match=r"policy.json: field 'config.obs' is 'image', the bench's obs is"):
+        runner.run_steps(cfg.model_copy(update={"base_policy": Path(moved)}), tmp_path / "c")
+    assert not (tmp_path / "c").exists()  # checked before any step wrote
