@@ -456,6 +456,16 @@ class SimEvalConfig(StageConfig):
     )
 
 
+class SimShowConfig(StageConfig):
+    """``sim show``: a captioned strip of frames from one expert rollout, to see what a task is."""
+
+    section: str = Field(default="show", exclude=True, repr=False)
+    suite: str = Field(default="targets", description="prior or targets.")
+    frames: int = Field(default=6, ge=2, description="Frames in the strip (first to last step).")
+    seed: int = Field(default=DEFAULT_SEED, description="Layout seed.")
+    image_size: int = Field(default=128, ge=8, description="Frame size in pixels.")
+
+
 class BenchConfig(StageConfig):
     """The paper's experiment on the embedded benchmark (every method x target x seed).
 

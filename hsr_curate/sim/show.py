@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hsr_curate.config import SimShowConfig, config_default
 from hsr_curate.errors import HsrError
 from hsr_curate.fsutil import atomic_file
 from hsr_curate.sim.env import IMAGE_KEYS, TabletopEnv
@@ -17,7 +18,13 @@ from hsr_curate.sim.generate import STEPS_PER_SUBTASK, episode_seed
 from hsr_curate.sim.tasks import get_suite, get_task
 
 
-def rollout_frames(suite: str, task: str, seed: int = 0, image_size: int = 128, wrist: bool = False):
+def rollout_frames(
+    suite: str,
+    task: str,
+    seed: int = config_default(SimShowConfig, "seed"),
+    image_size: int = config_default(SimShowConfig, "image_size"),
+    wrist: bool = False,
+):
     """Every frame of one expert rollout: (frames uint8[T,H,W,3], subtask index[T], success)."""
     spec = get_task(suite, task)
     index = [t.name for t in get_suite(suite)].index(task)
@@ -42,9 +49,9 @@ def show(
     suite: str,
     task: str,
     out: str | Path,
-    n_frames: int = 6,
-    seed: int = 0,
-    image_size: int = 128,
+    n_frames: int = config_default(SimShowConfig, "frames"),
+    seed: int = config_default(SimShowConfig, "seed"),
+    image_size: int = config_default(SimShowConfig, "image_size"),
     overwrite: bool = False,
 ) -> dict:
     """Write a PNG strip of ``n_frames`` frames (first..last) with the instruction and subtasks."""

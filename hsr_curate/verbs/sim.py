@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hsr_curate.config import GenerateConfig, SimEvalConfig, config_default
+from hsr_curate.config import GenerateConfig, SimEvalConfig, SimShowConfig, config_default
 from hsr_curate.console import out, print_json
 from hsr_curate.errors import HsrError
 from hsr_curate.verbs._config_options import config_options
@@ -119,20 +119,19 @@ def eval_cmd(
 
 
 @sim_app.command("show")
+@config_options(SimShowConfig)
 def show_cmd(
     task: Annotated[str, typer.Option(help="Task name (see 'hsr-curate sim tasks').")],
+    cfg: SimShowConfig,
     out_png: Annotated[Path, typer.Option("--out", help="Output PNG.")] = Path("task.png"),
-    suite: Suite = "targets",
-    frames: Annotated[int, typer.Option(help="Frames in the strip.")] = 6,
-    seed: Annotated[int, typer.Option(help="Layout seed.")] = 0,
-    image_size: Annotated[int, typer.Option(help="Frame size in pixels.")] = 128,
+    config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'show').")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output.")] = False,
     json_: JsonOpt = False,
 ) -> None:
     """Save a strip of frames from one expert rollout of TASK."""
     from hsr_curate.sim.show import show
 
-    r = show(suite, task, out_png, frames, seed, image_size, overwrite)
+    r = show(cfg.suite, task, out_png, cfg.frames, cfg.seed, cfg.image_size, overwrite)
     if json_:
         print_json(r)
         return

@@ -28,6 +28,7 @@ VERBS = {
     "bench": (bench.bench, C.BenchConfig),
     "sim generate": (sim.generate_cmd, C.GenerateConfig),
     "sim eval": (sim.eval_cmd, C.SimEvalConfig),
+    "sim show": (sim.show_cmd, C.SimShowConfig),
 }
 
 
@@ -98,6 +99,9 @@ def test_public_flag_names_are_kept():
         "--policy", "--suite", "--task", "--episodes", "--seeds", "--image-size", "--max-steps",
         "--num-envs", "--json",
     } <= _options("sim eval")  # fmt: skip
+    assert {"--task", "--out", "--suite", "--frames", "--seed", "--image-size", "--overwrite", "--json"} <= (
+        _options("sim show")
+    )
 
 
 # ---- a field added to a config appears on the CLI with no second edit ------------------------------
