@@ -456,6 +456,19 @@ class SimEvalConfig(StageConfig):
     )
 
 
+class PublishConfig(StageConfig):
+    """``publish``: how a retrieved subset goes to the Hub (the subset and ``--repo-id`` are the verb's)."""
+
+    section: str = Field(default="publish", exclude=True, repr=False)
+    license: str = Field(default="apache-2.0", description="License id for the card.")
+    private: bool = Field(default=False, description="Create the repo private.")
+    branch: str | None = Field(default=None, description="Push to this branch (created if missing).")
+    tag: str | None = Field(default=None, description="Also tag the commit (besides the LeRobot version).")
+    endpoint: str | None = Field(
+        default=None, description="Hub URL (default: $HF_ENDPOINT or huggingface.co)."
+    )
+
+
 class SimShowConfig(StageConfig):
     """``sim show``: a captioned strip of frames from one expert rollout, to see what a task is."""
 

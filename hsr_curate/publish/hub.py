@@ -17,6 +17,7 @@ import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hsr_curate.config import PublishConfig
 from hsr_curate.errors import HsrError
 from hsr_curate.publish.cards import HISTOGRAM_PATH, render_card
 from hsr_curate.publish.provenance import histogram_png, load_provenance
@@ -72,18 +73,13 @@ def _check_repo_id(repo_id: str) -> None:
         raise HsrError(f"--repo-id: '{repo_id}' must look like 'user/name'")
 
 
-def plan_upload(
-    subset: str | Path,
-    repo_id: str,
-    license: str = "apache-2.0",
-    private: bool = False,
-    branch: str | None = None,
-    tag: str | None = None,
-) -> UploadPlan:
+def plan_upload(subset: str | Path, repo_id: str, cfg: PublishConfig | None = None) -> UploadPlan:
     """Collect the subset's files, the rendered card, provenance files and the histogram PNG."""
+    cfg = cfg or PublishConfig()
+    branch, tag = cfg.branch, cfg.tag
     _check_repo_id(repo_id)
     prov = load_provenance(subset)
-    card = render_card(prov, repo_id, license=license, branch=branch)
+    card = render_card(prov, repo_id, license=cfg.license, branch=branch)
     files = []
     for p in sorted(prov.subset.rglob("*")):
         rel = p.relative_to(prov.subset)
@@ -105,7 +101,7 @@ def plan_upload(
         files,
         card,
         version,
-        private,
+        cfg.private,
         branch,
         tags,
         commit_message=f"hsr-curate: {where} retrieval for {'; '.join(prov.target_tasks)}"[:200],
@@ -198,17 +194,11 @@ def push(plan: UploadPlan, endpoint: str | None = None) -> dict:
 
 
 def publish(
-    subset: str | Path,
-    repo_id: str,
-    license: str = "apache-2.0",
-    private: bool = False,
-    branch: str | None = None,
-    tag: str | None = None,
-    dry_run: bool = False,
-    endpoint: str | None = None,
+    subset: str | Path, repo_id: str, cfg: PublishConfig | None = None, dry_run: bool = False
 ) -> dict:
     """``hsr-curate publish``: plan the upload; push it unless ``dry_run``."""
-    plan = plan_upload(subset, repo_id, license=license, private=private, branch=branch, tag=tag)
+    cfg = cfg or PublishConfig()
+    plan = plan_upload(subset, repo_id, cfg)
     if dry_run:
-        return {**plan.describe(), "dry_run": True, "endpoint": endpoint}
-    return {**push(plan, endpoint=endpoint), "dry_run": False}
+        return {**plan.describe(), "dry_run": True, "endpoint": cfg.endpoint}
+    return {**push(plan, endpoint=cfg.endpoint), "dry_run": False}

@@ -7,7 +7,9 @@ from typing import Annotated
 
 import typer
 
+from hsr_curate.config import PublishConfig
 from hsr_curate.console import out, print_json
+from hsr_curate.verbs._config_options import config_options
 from hsr_curate.verbs._options import JsonOpt
 
 
@@ -19,23 +21,15 @@ def _size(n: int) -> str:
     return str(n)
 
 
+@config_options(PublishConfig)
 def publish(
     subset: Annotated[Path, typer.Argument(help="A retrieved subset, e.g. OUT_DIR/d_rerank.")],
     repo_id: Annotated[str, typer.Option("--repo-id", help="Hub dataset repo, 'user/name'.")],
-    private: Annotated[bool, typer.Option("--private", help="Create the repo private.")] = False,
-    branch: Annotated[
-        str | None, typer.Option("--branch", help="Push to this branch (created if missing).")
-    ] = None,
-    tag: Annotated[
-        str | None, typer.Option("--tag", help="Also tag the commit (besides the LeRobot version).")
-    ] = None,
-    license: Annotated[str, typer.Option("--license", help="License id for the card.")] = "apache-2.0",
+    cfg: PublishConfig,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print what would be uploaded; contact nothing.")
     ] = False,
-    endpoint: Annotated[
-        str | None, typer.Option("--endpoint", help="Hub URL (default: $HF_ENDPOINT or huggingface.co).")
-    ] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="run.yaml (section 'publish').")] = None,
     json_: JsonOpt = False,
 ) -> None:
     """Upload SUBSET (a LeRobot dataset from `retrieve`) with a card carrying the retrieval's provenance.
@@ -44,21 +38,12 @@ def publish(
     """
     from hsr_curate.publish.hub import publish as run
 
-    res = run(
-        subset,
-        repo_id,
-        license=license,
-        private=private,
-        branch=branch,
-        tag=tag,
-        dry_run=dry_run,
-        endpoint=endpoint,
-    )
+    res = run(subset, repo_id, cfg, dry_run=dry_run)
     if json_:
         print_json(res)
         return
     if dry_run:
-        rev = f" (branch {branch})" if branch else ""
+        rev = f" (branch {cfg.branch})" if cfg.branch else ""
         out.print(
             f"[bold]dry run[/bold]: would upload to dataset '{repo_id}'{rev}, tags {', '.join(res['tags'])}"
         )

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from hsr_curate import config as C
 from hsr_curate.cli import app
 from hsr_curate.errors import ConfigError
-from hsr_curate.verbs import bench, cluster, plan, retrieve, score, sim, train
+from hsr_curate.verbs import bench, cluster, plan, publish, retrieve, score, sim, train
 from hsr_curate.verbs._config_options import config_options
 
 VERBS = {
@@ -29,6 +29,7 @@ VERBS = {
     "sim generate": (sim.generate_cmd, C.GenerateConfig),
     "sim eval": (sim.eval_cmd, C.SimEvalConfig),
     "sim show": (sim.show_cmd, C.SimShowConfig),
+    "publish": (publish.publish, C.PublishConfig),
 }
 
 
@@ -101,6 +102,9 @@ def test_public_flag_names_are_kept():
     } <= _options("sim eval")  # fmt: skip
     assert {"--task", "--out", "--suite", "--frames", "--seed", "--image-size", "--overwrite", "--json"} <= (
         _options("sim show")
+    )
+    assert {"--repo-id", "--private", "--branch", "--tag", "--license", "--dry-run", "--endpoint"} <= (
+        _options("publish")
     )
 
 

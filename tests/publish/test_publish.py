@@ -48,6 +48,20 @@ def test_dry_run_lists_everything_and_contacts_nothing(retrieval_out, hub_env):
     assert retrieval_fixture.snapshot(retrieval_out["root"]) == before
 
 
+def test_a_run_yaml_sets_the_publish_options_and_flags_override_it(retrieval_out, hub_env, tmp_path):
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text("publish:\n  license: mit\n  branch: curated\n  tag: v-yaml\n")
+    subset = retrieval_out["out"] / "d_rerank"
+    r = _publish(subset, "--dry-run", "--json", "--config", str(cfg), "--tag", "v-flag")
+    assert r.exit_code == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["branch"] == "curated" and res["tags"] == ["v3.0", "v-flag"]  # YAML, then the flag
+    assert 'license: "mit"' in res["card"]
+    cfg.write_text("publish:\n  licence: mit\n")  # a misspelt key is one error line, not ignored
+    bad = _publish(subset, "--dry-run", "--config", str(cfg))
+    assert bad.exit_code == 2 and "licence" in bad.stderr
+
+
 def test_publish_uploads_dataset_card_and_provenance(retrieval_out, hub_env, tmp_path):
     out = retrieval_out["out"]
     before = retrieval_fixture.snapshot(retrieval_out["root"])
