@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 from hsr_curate import __version__
+from hsr_curate.config import PublishConfig, config_default
 from hsr_curate.errors import HsrError
 from hsr_curate.publish.provenance import Provenance
 
@@ -120,7 +121,7 @@ def card_context(
 def render_card(
     prov: Provenance,
     repo_id: str,
-    license: str = "apache-2.0",
+    license: str = config_default(PublishConfig, "license"),
     branch: str | None = None,
     extra_tags: tuple[str, ...] = (),
 ) -> str:

@@ -39,13 +39,18 @@ class RunResult:
 
 
 def describe_stages(plans: list[PhasePlan], frames: dict[str, int], sets: dict) -> list[dict]:
-    """What each phase trained on, for ``run.json``'s ``stages`` (shared by every training backend)."""
+    """What each phase trained on, for ``run.json``'s ``stages`` (shared by every training backend).
+
+    ``root`` names the dataset each set was read from (``target`` is "the dataset ``--target``
+    named", which for a base policy is a prior; a ``--no-copy`` retrieval's sets read the prior).
+    """
     return [
         {
             "name": p.name,
             "steps": p.steps,
             "datasets": {
                 n: {
+                    "root": str(getattr(sets[n], "src", sets[n]).root),
                     "weight": w,
                     "frames": frames[n],
                     "episodes": int(sets[n].num_episodes),

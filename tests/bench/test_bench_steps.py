@@ -151,6 +151,7 @@ def test_base_policy_is_trained_once_and_every_cell_starts_from_it(sim_prior: Pa
     assert _ran(first)[:2] == [("generate", f"data/targets/{TASK}-5"), ("base", "base")]
     base_run = json.loads((tmp_path / "base" / "run.json").read_text())
     assert base_run["total_steps"] == 30 and base_run["stages"][0]["datasets"]["target"]["episodes"] > 5
+    assert base_run["stages"][0]["datasets"]["target"]["root"] == str(sim_prior)  # the prior, by its path
     assert json.loads((cell / "run.json").read_text())["config"]["pretrained"] == str(
         (tmp_path / "base").resolve()
     )

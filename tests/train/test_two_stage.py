@@ -57,6 +57,7 @@ def test_two_stage_is_deterministic_and_resumable(tiny_config, target_root, retr
     a = train(target_root, retrieved_dir, cfg, tmp_path / "a", show_progress=False)
     assert a.total_steps == 8 and [s["name"] for s in a.stages] == ["pretrain", "finetune"]
     assert a.stages[1]["datasets"]["d_rerank"]["frames"] == 16
+    assert a.stages[1]["datasets"]["d_rerank"]["root"] == str(retrieved_dir / "d_rerank")  # what it read
     assert json.loads((tmp_path / "a" / "run.json").read_text())["mode"] == "two-stage"
     assert not work_dir_for(tmp_path / "a").exists()
     train(target_root, retrieved_dir, cfg, tmp_path / "b", show_progress=False)
@@ -88,7 +89,15 @@ def test_bc_needs_no_retrieval_but_cotrain_does(tiny_config, target_root, tmp_pa
         {
             "name": "bc",
             "steps": 8,
-            "datasets": {"target": {"weight": 1.0, "frames": 36, "episodes": 3, "frame_weights": False}},
+            "datasets": {
+                "target": {
+                    "root": str(target_root),
+                    "weight": 1.0,
+                    "frames": 36,
+                    "episodes": 3,
+                    "frame_weights": False,
+                }
+            },
         }  # fmt: skip
     ]
     with pytest.raises(HsrError, match="--retrieved"):
