@@ -496,10 +496,15 @@ def check_base_checkpoint(path: Path, obs: str) -> Path:
     if missing:
         raise DataError(f"{path / missing[0]}: --base-policy is not a bundled checkpoint dir (file missing)")
     pj = path / "policy.json"
-    meta = json.loads(pj.read_text())
-    if meta.get("type") != POLICY_TYPE:
-        raise DataError(f"{pj}: field 'type' is {meta.get('type')!r}, expected '{POLICY_TYPE}'")
-    base_obs = meta.get("config", {}).get("obs", "image")  # a checkpoint without the key is "image"
+    try:
+        meta = json.loads(pj.read_text())
+    except ValueError as e:
+        raise DataError(f"{pj}: not valid JSON ({e})") from e
+    if not isinstance(meta, dict) or meta.get("type") != POLICY_TYPE:
+        got = meta.get("type") if isinstance(meta, dict) else None
+        raise DataError(f"{pj}: field 'type' is {got!r}, expected '{POLICY_TYPE}'")
+    config = meta.get("config") if isinstance(meta.get("config"), dict) else {}
+    base_obs = config.get("obs", "image")  # a checkpoint without the key is "image"
     if base_obs != obs:
         raise ConfigError(f"{pj}: field 'config.obs' is '{base_obs}', the bench's obs is '{obs}'")
     return path

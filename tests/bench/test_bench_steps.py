@@ -225,4 +225,7 @@ def test_a_checkpoint_dir_as_base_policy(sim_prior: Path, tmp_path: Path) -> Non
     (Path(moved) / "policy.json").write_text(json.dumps(meta))
     with pytest.raises(HsrError, match=r"policy.json: field 'config.obs' is 'image', the bench's obs is"):
         runner.run_steps(cfg.model_copy(update={"base_policy": Path(moved)}), tmp_path / "c")
+    (Path(moved) / "policy.json").write_text("{not json")
+    with pytest.raises(HsrError, match=r"policy.json: not valid JSON"):
+        runner.run_steps(cfg.model_copy(update={"base_policy": Path(moved)}), tmp_path / "c")
     assert not (tmp_path / "c").exists()  # checked before any step wrote
