@@ -489,24 +489,14 @@ def _describe_retrieval(rdir: Path, key: str, train_mode: str) -> Retrieval:
 def check_base_checkpoint(path: Path, obs: str) -> Path:
     """``path`` when it is a bundled checkpoint for the bench's observations, else one error line
     naming the file and field (before any cell starts, not in the first worker)."""
-    from hsr_curate.errors import ConfigError, DataError
-    from hsr_curate.train.policy import CHECKPOINT_FILES, POLICY_TYPE
+    from hsr_curate.errors import ConfigError
+    from hsr_curate.train.policy import read_checkpoint_config
 
-    missing = [n for n in CHECKPOINT_FILES if not (path / n).is_file()]
-    if missing:
-        raise DataError(f"{path / missing[0]}: --base-policy is not a bundled checkpoint dir (file missing)")
-    pj = path / "policy.json"
-    try:
-        meta = json.loads(pj.read_text())
-    except ValueError as e:
-        raise DataError(f"{pj}: not valid JSON ({e})") from e
-    if not isinstance(meta, dict) or meta.get("type") != POLICY_TYPE:
-        got = meta.get("type") if isinstance(meta, dict) else None
-        raise DataError(f"{pj}: field 'type' is {got!r}, expected '{POLICY_TYPE}'")
-    config = meta.get("config") if isinstance(meta.get("config"), dict) else {}
-    base_obs = config.get("obs", "image")  # a checkpoint without the key is "image"
-    if base_obs != obs:
-        raise ConfigError(f"{pj}: field 'config.obs' is '{base_obs}', the bench's obs is '{obs}'")
+    cfg, _ = read_checkpoint_config(path)
+    if cfg.obs != obs:
+        raise ConfigError(
+            f"{path / 'policy.json'}: field 'config.obs' is '{cfg.obs}', the bench's obs is '{obs}'"
+        )
     return path
 
 

@@ -270,24 +270,36 @@ def save_checkpoint(
     (out / "normalization.json").write_text(json.dumps(norm.to_json(), indent=2))
 
 
+def read_checkpoint_config(path: Path) -> tuple[BundledConfig, dict]:
+    """(config, policy.json) of a bundled checkpoint dir, without building the model: the checks
+    :func:`read_checkpoint` makes (every file there, the type, the config), each a line naming the
+    file and field."""
+    path = Path(path)
+    pj = path / "policy.json"
+    if not pj.is_file():
+        raise DataError(f"{pj}: checkpoint has no policy.json")
+    try:
+        meta = json.loads(pj.read_text())
+    except ValueError as e:
+        raise DataError(f"{pj}: not valid JSON ({e})") from e
+    kind = meta.get("type") if isinstance(meta, dict) else None
+    if kind != POLICY_TYPE:
+        raise DataError(f"{pj}: field 'type' is {kind!r}, expected '{POLICY_TYPE}'")
+    for name in CHECKPOINT_FILES[1:]:
+        if not (path / name).is_file():
+            raise DataError(f"{path / name}: missing from checkpoint")
+    try:
+        return BundledConfig.from_dict(meta["config"]), meta
+    except (KeyError, TypeError) as e:
+        raise DataError(f"{pj}: field 'config' is invalid ({e})") from e
+
+
 def read_checkpoint(path: Path) -> tuple[Any, BundledConfig, Normalizer, dict]:
     """(model in eval mode, config, normaliser, policy.json) of a bundled checkpoint dir."""
     from safetensors.torch import load_file
 
     path = Path(path)
-    pj = path / "policy.json"
-    if not pj.is_file():
-        raise DataError(f"{pj}: checkpoint has no policy.json")
-    meta = json.loads(pj.read_text())
-    if meta.get("type") != POLICY_TYPE:
-        raise DataError(f"{pj}: field 'type' is {meta.get('type')!r}, expected '{POLICY_TYPE}'")
-    for name in CHECKPOINT_FILES[1:]:
-        if not (path / name).is_file():
-            raise DataError(f"{path / name}: missing from checkpoint")
-    try:
-        cfg = BundledConfig.from_dict(meta["config"])
-    except (KeyError, TypeError) as e:
-        raise DataError(f"{pj}: field 'config' is invalid ({e})") from e
+    cfg, meta = read_checkpoint_config(path)
     norm = Normalizer.from_json(json.loads((path / "normalization.json").read_text()))
     model = build_model(cfg)
     model.load_state_dict(load_file(str(path / "model.safetensors")))

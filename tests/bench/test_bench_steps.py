@@ -218,7 +218,7 @@ def test_a_checkpoint_dir_as_base_policy(sim_prior: Path, tmp_path: Path) -> Non
     changed = runner.run_steps(cfg.model_copy(update={"base_policy": Path(moved)}), tmp_path / "b")
     assert [k for k, _ in _ran(changed)] == ["train", "eval", "report"]
 
-    with pytest.raises(HsrError, match=r"nope/policy.json: --base-policy is not a bundled checkpoint"):
+    with pytest.raises(HsrError, match=r"nope/policy.json: checkpoint has no policy.json"):
         runner.run_steps(cfg.model_copy(update={"base_policy": tmp_path / "nope"}), tmp_path / "c")
     meta = json.loads((Path(moved) / "policy.json").read_text())
     meta["config"]["obs"] = "image"
