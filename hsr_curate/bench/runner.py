@@ -163,6 +163,7 @@ class Bench:
         self.specs: list[TaskSpec] = specs
         self.variants: list[Variant] = variants(cfg.methods, cfg.ablations)
         self.results: pd.DataFrame | None = None
+        self.timings_record: dict | None = None  # set by run_steps: the line it adds to HISTORY
         # the policy every cell starts from and its key: a checkpoint given as --base-policy DIR
         # (checked here, before any step writes), or the one base() trains with --base-policy prior
         self.base_dir: Path | None = None
@@ -515,7 +516,7 @@ def run_steps(cfg: BenchConfig, out: str | Path) -> Bench:
     _set_threads(cfg.threads)
     b.run()
     b.timings.add("total (wall)", time.perf_counter() - t_start)
-    record = b.timings.record()
+    record = b.timings_record = b.timings.record()
     write_text_atomic(out / "timings.json", json.dumps(record["seconds"], indent=2))
     # timings.json is this run's; the history keeps every run's, so a re-run from the cache (near-zero
     # times) does not lose what the computing runs took

@@ -63,7 +63,7 @@ def bench(
     if compare is not None and not compare.is_file():
         raise HsrError(f"{compare}: --compare file not found")
     b = run_steps(cfg, out)
-    df, timings = b.results, b.timings.record()
+    df, timings = b.results, b.timings_record
     comparison = compare_with_record(df, compare) if compare is not None else None
     if json_:
         print_json({"out": str(out), "results": df.to_dict(orient="records"), "timings": timings["seconds"],
