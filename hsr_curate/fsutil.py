@@ -213,8 +213,9 @@ def atomic_dir(
 ) -> Iterator[Path]:
     """Yield an empty temp dir next to ``out``; move it onto ``out`` when the block succeeds.
 
-    ``exclusive`` (outputs) holds the output lock; caches written by several processes at once
-    (each with the same content) pass False and keep last-writer-wins.
+    ``exclusive`` (outputs) holds the output lock; cache entries, which several processes may
+    write at once with the same content, pass False (:func:`atomic_cache_dir`) and keep
+    last-writer-wins.
     """
     out = Path(out)
     check_writable(out, overwrite, inputs)
@@ -240,6 +241,18 @@ def atomic_dir(
             if isinstance(e, KeyboardInterrupt):
                 _aborted.append((out, existed))
             raise
+
+
+@contextlib.contextmanager
+def atomic_cache_dir(entry: str | Path) -> Iterator[Path]:
+    """:func:`atomic_dir` for an entry of the shared cache (an encoder, a scoring policy).
+
+    Two runs on one prior (two terminals, the Ray engine's workers) may finish the same entry at
+    once, with the same content: the cache is last-writer-wins, never locked, so neither fails with
+    another run's lock on a path that is not its ``--out``.
+    """
+    with atomic_dir(entry, overwrite=True, exclusive=False) as tmp:
+        yield tmp
 
 
 @contextlib.contextmanager

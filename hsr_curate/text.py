@@ -9,7 +9,6 @@ already in the local HF cache) can be chosen instead.
 from __future__ import annotations
 
 import hashlib
-import json
 import threading
 from functools import lru_cache
 from pathlib import Path
@@ -85,31 +84,41 @@ class TextEmbedder:
         return int(self.model.get_sentence_embedding_dimension())
 
     # -- cache ----------------------------------------------------------------------------------
+    #: texts and their vectors in one file, replaced atomically. The old layout (texts.json beside
+    #: vectors.npy, now ignored) let two processes saving at once leave one's texts beside the
+    #: other's vectors: a text then silently got another text's embedding whenever both held as
+    #: many strings
+    CACHE_FILE = "embeddings.npz"
+
+    def _read_disk(self) -> dict[str, np.ndarray]:
+        path = self.cache_dir / self.CACHE_FILE
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                texts, vecs = z["texts"], z["vectors"]
+        except FileNotFoundError:
+            return {}
+        except (ValueError, OSError, KeyError, EOFError):
+            return {}  # a corrupt cache is rebuilt, never trusted
+        if len(texts) != len(vecs):
+            return {}
+        return dict(zip(texts.tolist(), vecs, strict=True))
+
     def _load_cache(self) -> dict[str, np.ndarray]:
         if self._mem is None:
-            self._mem = {}
-            texts_f, vecs_f = self.cache_dir / "texts.json", self.cache_dir / "vectors.npy"
-            if texts_f.exists() and vecs_f.exists():
-                try:
-                    texts = json.loads(texts_f.read_text())
-                    vecs = np.load(vecs_f)
-                    if len(texts) == len(vecs):
-                        self._mem = dict(zip(texts, vecs, strict=True))
-                except (ValueError, OSError):
-                    self._mem = {}  # a corrupt cache is rebuilt, never trusted
+            self._mem = self._read_disk()
         return self._mem
 
     def _save_cache(self) -> None:
-        mem = self._load_cache()
+        """Write the cache, keeping strings another process saved meanwhile (last writer's
+        vectors win for a string both embedded: the same model gives the same vector)."""
+        mem = {**self._read_disk(), **self._load_cache()}
         if not mem:
             return
+        self._mem = mem
         texts = list(mem)
         vecs = np.stack([mem[t] for t in texts]).astype(np.float32)
-        self.cache_dir.mkdir(parents=True, exist_ok=True)
-        with atomic_file(self.cache_dir / "vectors.npy") as tmp, open(tmp, "wb") as fh:
-            np.save(fh, vecs)
-        with atomic_file(self.cache_dir / "texts.json") as tmp:
-            tmp.write_text(json.dumps(texts))
+        with atomic_file(self.cache_dir / self.CACHE_FILE) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, texts=np.array(texts, dtype=str), vectors=vecs)
 
     # -- api ------------------------------------------------------------------------------------
     def embed(self, texts: list[str], show_progress: bool = False) -> np.ndarray:

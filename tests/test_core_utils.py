@@ -57,6 +57,25 @@ def test_text_embedder_caches_on_disk(tmp_path: Path):
     assert e2.last_computed == 0 and np.allclose(v2[1], v[0], atol=1e-6)
 
 
+def test_text_embedders_sharing_a_cache_keep_each_others_strings(tmp_path: Path):
+    """Two processes embedding different strings into one cache: both strings stay, each with its
+    own vector (the old two-file cache kept only the last writer's, or paired one's texts with the
+    other's vectors)."""
+    from hsr_curate.text import TextEmbedder
+
+    a, b = TextEmbedder(cache_dir=tmp_path / "emb"), TextEmbedder(cache_dir=tmp_path / "emb")
+    assert a._load_cache() == {} and b._load_cache() == {}  # both read the cache before either saved
+    va, vb = a.embed(["open the drawer"]), b.embed(["turn on the stove"])
+    assert sorted(p.name for p in (tmp_path / "emb").iterdir()) == ["embeddings.npz"]
+    c = TextEmbedder(cache_dir=tmp_path / "emb")
+    vc = c.embed(["turn on the stove", "open the drawer"])
+    assert c.last_computed == 0
+    assert np.array_equal(vc[0], vb[0]) and np.array_equal(vc[1], va[0])
+    (tmp_path / "emb" / "embeddings.npz").write_bytes(b"not a zip")  # corrupt: rebuilt, not trusted
+    d = TextEmbedder(cache_dir=tmp_path / "emb")
+    assert np.allclose(d.embed(["open the drawer"]), va, atol=1e-6) and d.last_computed == 1
+
+
 def test_unknown_model_path_is_clear(tmp_path: Path):
     from hsr_curate.text import TextEmbedder
 

@@ -17,7 +17,7 @@ from hsr_curate.config import RetrieveConfig
 from hsr_curate.console import info
 from hsr_curate.data import Source
 from hsr_curate.errors import DataError
-from hsr_curate.fsutil import atomic_dir
+from hsr_curate.fsutil import atomic_cache_dir
 from hsr_curate.latent.behavior import BehaviorEncoder, Latents, VAEParams, behavior_features
 from hsr_curate.latent.vae import fit_with_progress
 from hsr_curate.scale.engine import Engine
@@ -73,7 +73,7 @@ def get_encoder(src: Source, cfg: RetrieveConfig | VAEParams, retrain: bool = Fa
             info(f"cached behaviour encoder at {d} is unreadable; retraining")
     info(f"training behaviour encoder on {src.num_frames} prior frames (cache: {d})")
     enc = fit_encoder(src, params)
-    with atomic_dir(d, overwrite=True) as tmp:
+    with atomic_cache_dir(d) as tmp:
         enc.save(tmp)
     return enc
 

@@ -20,7 +20,7 @@ from hsr_curate.config import RetrieveConfig
 from hsr_curate.console import info
 from hsr_curate.data import Source
 from hsr_curate.errors import DataError
-from hsr_curate.fsutil import atomic_dir
+from hsr_curate.fsutil import atomic_cache_dir
 from hsr_curate.latent.vae import fit_with_progress
 from hsr_curate.latent.vision import FrameFeatures, ImageEncoder, ImageVAEParams
 from hsr_curate.scale.cameras import CameraSpec, camera_spec
@@ -107,7 +107,7 @@ def get_image_encoder(src: Source, camera, feats, params, cfg, engine, store) ->
             info(f"cached frame encoder at {d} is unreadable; retraining")
     info(f"training the {feats.kind} VAE on {src.root} ({camera.key}; cache: {d})")
     enc = _fit(src, camera, feats, params, cfg, engine, store)
-    with atomic_dir(d, overwrite=True) as tmp:
+    with atomic_cache_dir(d) as tmp:
         enc.save(tmp)
     return enc
 

@@ -30,7 +30,7 @@ from hsr_curate.cache import cache_root, file_fingerprint, stable_hash
 from hsr_curate.config import ScoreConfig, TrainConfig
 from hsr_curate.console import dumps
 from hsr_curate.errors import DataError, HsrError
-from hsr_curate.fsutil import atomic_dir, check_writable
+from hsr_curate.fsutil import atomic_cache_dir, atomic_dir, check_writable
 
 SCORE_FILE = "score.json"
 
@@ -183,7 +183,7 @@ def _train_or_load(
             else None
         )
         res = fit(pool, [Phase("score", cfg.steps, [(train_idx, 1.0)])], bcfg, norm, opts, work, on_step=cb)
-    with atomic_dir(done, overwrite=True) as tmp:
+    with atomic_cache_dir(done) as tmp:
         save_checkpoint(tmp, res.model, bcfg, norm, {"score": {"key": key}})
     shutil.rmtree(work, ignore_errors=True)
     return res.model, pool, False

@@ -40,6 +40,32 @@ def test_encoder_cached_by_fingerprint_and_config(synth):
     assert set(sub.episode_index.tolist()) == {2, 3}
 
 
+def test_encoder_cache_is_written_while_another_process_writes_it(synth, tmp_path, monkeypatch):
+    """Two retrievals on one prior (two terminals, Ray workers) may finish the same encoder at once:
+    a cache entry is last-writer-wins, never an output another run's lock refuses."""
+    import subprocess
+    import sys
+
+    from hsr_curate.fsutil import lock_path
+
+    monkeypatch.setenv("HSR_CURATE_CACHE", str(tmp_path / "cache"))
+    src = open_dataset(synth["prior"])
+    lock = lock_path(encoder_dir(src, P))
+    lock.parent.mkdir(parents=True)
+    hold = (
+        "import fcntl, sys, time; f = open(sys.argv[1], 'w'); fcntl.flock(f, fcntl.LOCK_EX); "
+        "print(1, flush=True); time.sleep(120)"
+    )
+    holder = subprocess.Popen([sys.executable, "-c", hold, str(lock)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "1"  # another process is writing the entry
+        get_encoder(src, P)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert (encoder_dir(src, P) / "model.safetensors").is_file()
+
+
 def test_nearest_target_score_matches_brute_force():
     rng = np.random.default_rng(1)
     z, zt = rng.normal(size=(500, 8)).astype(np.float32), rng.normal(size=(40, 8)).astype(np.float32)
