@@ -54,18 +54,46 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 #: files whose tests run for minutes (the README's commands as typed, a bench cell in a fresh
-#: process): collected first, so that ``make test TEST_JOBS=2``'s pytest-xdist workers start them
-#: at once instead of ending the run on one busy worker (its ``--no-loadscope-reorder`` keeps this
-#: order; by default xdist sends the files with the most tests first)
+#: process): collected first under pytest-xdist (``make test TEST_JOBS=2``), so that its workers
+#: start them at once instead of ending the run on one busy worker (its ``--no-loadscope-reorder``
+#: keeps this order; by default xdist sends the files with the most tests first)
 LONG_FILES = ("cli/test_readme.py", "bench/test_bench_cell.py")
+#: the README block's test: in a one-process run its commands run in a thread from the session's
+#: start (:func:`_readme_block_beside_the_suite`), so it is collected last, to wait the least
+README_TEST = "test_readme_block_runs_as_typed"
+
+
+def _xdist_worker() -> bool:
+    return bool(os.environ.get("PYTEST_XDIST_WORKER"))
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     def rank(item: pytest.Item) -> int:
         rel = item.path.as_posix()
+        if not _xdist_worker():
+            return 1 if item.name == README_TEST else 0
         return next((i for i, f in enumerate(LONG_FILES) if rel.endswith("/tests/" + f)), len(LONG_FILES))
 
     items.sort(key=rank)  # stable: every other test keeps its order
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _readme_block_beside_the_suite(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
+    """Start the README block (tests/cli/test_readme.py) in a thread when the session starts, if
+    its test is selected and the run is one process: its subprocesses then use the core the other
+    tests leave idle. The test waits for it and checks it; a session that ends first stops it."""
+    tests = [i for i in request.session.items if i.name == README_TEST]
+    if not tests or _xdist_worker() or len(request.session.items) == 1:
+        yield
+        return
+    module = tests[0].module
+    run = module.BlockRun(tmp_path_factory.mktemp("readme"))
+    module.BACKGROUND["block"] = run
+    try:
+        yield
+    finally:
+        module.BACKGROUND.pop("block", None)
+        run.stop()
 
 
 def _cached(name: str, key: str, sources: list[Path], build, dest: Path, done: str) -> Path:

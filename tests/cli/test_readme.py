@@ -9,6 +9,12 @@ gives is replaced; :data:`BUDGET`: a flag is set, replacing the README's value i
 so the default run takes a couple of minutes; every other flag stays as typed, including flags
 the README may add later. ``test_readme_block_at_readme_sizes`` (``slow``) keeps the README's
 dataset and evaluation sizes and shrinks only the training budgets.
+
+The suite runs in one process on two cores, and this block is two to three minutes of
+subprocesses, most of it importing torch and lerobot. So in a one-process run the block starts
+in a thread when the session does (``tests/conftest.py``, :class:`BlockRun`), runs beside the
+other tests on the core they leave idle, and ``test_readme_block_runs_as_typed``, collected last,
+checks what it did. Under pytest-xdist, or run alone, the test runs the block itself.
 """
 
 from __future__ import annotations
@@ -17,7 +23,9 @@ import os
 import shlex
 import subprocess
 import sys
+import threading
 from pathlib import Path
+from subprocess import PIPE
 
 import pytest
 
@@ -74,14 +82,63 @@ def _env(tmp: Path) -> dict[str, str]:
     return env
 
 
-def _run_block(tmp: Path, small: dict[str, str], budget: dict) -> list[str]:
+def _run_block(tmp: Path, small: dict[str, str], budget: dict, run: BlockRun | None = None) -> list[str]:
+    """Each command in order in ``tmp``; their stdout. ``run``: the thread's record, to stop it."""
     env, outs = _env(tmp), []
     for args in readme_commands():
         cmd = sized(args, tmp, small, budget)
-        r = subprocess.run([CLI, *cmd], cwd=tmp, env=env, capture_output=True, text=True, timeout=1800)
-        assert r.returncode == 0, f"hsr-curate {shlex.join(cmd)} -> {r.returncode}\n{r.stderr[-4000:]}"
-        outs.append(r.stdout)
+        with subprocess.Popen([CLI, *cmd], cwd=tmp, env=env, stdout=PIPE, stderr=PIPE, text=True) as p:
+            if run is not None:
+                run.procs.append(p)
+                if run.stopped:  # stop() came while this command was starting
+                    p.kill()
+            try:
+                out, err = p.communicate(timeout=1800)
+            except BaseException:
+                p.kill()
+                raise
+        assert p.returncode == 0, f"hsr-curate {shlex.join(cmd)} -> {p.returncode}\n{err[-4000:]}"
+        outs.append(out)
     return outs
+
+
+class BlockRun:
+    """The block run in a thread in ``tmp`` (started by ``tests/conftest.py`` with the session);
+    :meth:`result` waits for it and re-raises its failure, :meth:`stop` ends it early."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp, self.procs = tmp, []
+        self.outs: list[str] | None = None
+        self.error: BaseException | None = None
+        self.stopped = False
+        self.thread = threading.Thread(target=self._run, name="readme-block", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.outs = _run_block(self.tmp, SMALL, BUDGET, self)
+        except BaseException as e:  # noqa: BLE001 - handed to the test that checks the run
+            self.error = e
+
+    def result(self) -> list[str]:
+        while self.thread.is_alive():
+            self.thread.join(1.0)  # timed, so that pytest-timeout's SIGALRM can end the wait
+        if self.error is not None:
+            raise self.error
+        assert self.outs is not None
+        return self.outs
+
+    def stop(self) -> None:
+        """Kill the running command: the session ended before the test collected the result."""
+        self.stopped = True
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+        self.thread.join(30)
+
+
+#: the session's BlockRun, when tests/conftest.py started one
+BACKGROUND: dict[str, BlockRun] = {}
 
 
 def test_readme_block_is_parsed():
@@ -103,7 +160,11 @@ def _check_outputs(tmp: Path, outs: list[str]) -> None:
 
 
 def test_readme_block_runs_as_typed(tmp_path):
-    _check_outputs(tmp_path, _run_block(tmp_path, SMALL, BUDGET))
+    run = BACKGROUND.pop("block", None)
+    if run is None:
+        _check_outputs(tmp_path, _run_block(tmp_path, SMALL, BUDGET))
+    else:
+        _check_outputs(run.tmp, run.result())
 
 
 @pytest.mark.slow
