@@ -286,6 +286,54 @@ def timings_table(record: dict):
     return t
 
 
+def preview_table(preview: dict):
+    """A rich table of ``bench --dry-run``: per stage, the steps cached and to run, and the time
+    they would take at the pace of the newest earlier run that computed them."""
+    from rich.table import Table
+
+    steps, cells, est = preview["steps"], preview["cells"], preview["estimate"] or {"seconds": {}}
+    from hsr_curate.bench.runner import STEPS
+
+    title = "bench --dry-run: nothing computed or written"
+    t = Table("stage", "cached", "to run", "estimated minutes", title=title)
+    for kind in (k for k in STEPS if k in steps["cached"] or k in steps["to_run"]):
+        s = est["seconds"].get(kind)
+        t.add_row(kind, str(steps["cached"].get(kind, 0)), str(steps["to_run"].get(kind, 0)),
+                  "" if s is None else f"{s / 60:.1f}")  # fmt: skip
+    s = est["seconds"].get("cells")
+    minutes = "" if s is None else f"{s / 60:.1f}"
+    t.add_row("cells (train + eval)", str(cells["cached"]), str(cells["to_run"]), minutes)
+    return t
+
+
+def preview_lines(preview: dict, history: Path) -> list[str]:
+    """What the dry run's table cannot say: copies, cells waiting for a retrieval, the estimate's basis."""
+    cells, est = preview["cells"], preview["estimate"]
+    lines = [f"cells: {cells['total']} in all, {cells['cached']} cached, {cells['train']} to train"]
+    if cells["copy"]:
+        lines[0] += f", {cells['copy']} to copy from a twin with the same training data"
+    if cells["unknown"]:
+        lines.append(
+            f"{cells['unknown']} cell(s) read a retrieval this run has still to make: they are counted "
+            "as to train (fewer train if some turn out to be twins)"
+        )
+    to_run = {k for k, n in preview["steps"]["to_run"].items() if n}
+    if cells["to_run"]:
+        to_run.add("cells")
+    if not to_run:
+        lines.append("nothing to run: every step is cached")
+        return lines
+    timed = set(est["seconds"]) if est else set()
+    if timed:
+        lines.append(
+            f"estimate ~{est['total'] / 60:.0f} min for {', '.join(sorted(timed))}: each at the pace of the "
+            f"newest earlier run that computed it ({history}; cells at that run's --jobs)"
+        )
+    if untimed := sorted(to_run - timed):
+        lines.append(f"no estimate for {', '.join(untimed)}: no earlier run in {history} computed it")
+    return lines
+
+
 def compare_with_record(df: pd.DataFrame, record_csv: Path) -> dict:
     """This run's cells next to the same (method, task, seed) cells of a results.csv on record.
 

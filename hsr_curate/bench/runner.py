@@ -13,6 +13,7 @@ rollouts of a policy this run trained.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import time
 from collections.abc import Callable, Iterator
@@ -145,10 +146,14 @@ class Bench:
     of the ones before. ``ran`` lists the cached steps that ran, in order (a re-run with nothing
     changed leaves it empty)."""
 
-    def __init__(self, cfg: BenchConfig, out: Path) -> None:
+    def __init__(self, cfg: BenchConfig, out: Path, dry_run: bool = False) -> None:
         from hsr_curate.sim.tasks import get_suite
 
         self.cfg, self.out = cfg, out
+        # dry_run: every step says whether it is cached (``timings.cached``) or would run
+        # (``timings.ran``, ``pending``) and nothing is computed or written (:meth:`preview`)
+        self.dry_run = dry_run
+        self.pending: list[StepRun] = []
         self.timings = Timings()
         self.ran: list[StepRun] = []
         specs = get_suite(cfg.suite)
@@ -184,10 +189,42 @@ class Bench:
         evals = self.run_cells([c for _, _, c in cells])
         return self.report(cells, evals)
 
-    def _step(self, kind: str, path: Path, key: str, build: Callable[[Path], object], note: str = "") -> None:
+    def preview(self) -> dict:
+        """What :meth:`run` would compute and what it finds cached, computing and writing nothing.
+
+        A retrieval whose plan is not made yet has no key yet, so its cells cannot be looked up:
+        they count as ``unknown`` (at most that many more cells train; fewer where they turn out
+        to be twins of other cells).
+        """
+        self.generate()
+        self.base()
+        if any(v.method not in (None, ORACLE) for v in self.variants):
+            self.cluster_score()
+            self.plan()
+        self.retrieve()
+        known = [c for _, _, c in self.cells()]
+        done, todo, twins, _ = self.partition(known)
+        total = len(self.variants) * len(self.specs) * len(self.cfg.seeds)
+        cells = {"total": total, "cached": len(done), "train": len(todo), "copy": len(twins)}
+        cells["unknown"] = total - len(known)
+        cells["to_run"] = cells["train"] + cells["unknown"]  # at most: unknown ones may turn out twins
+        return {
+            "steps": {"to_run": dict(self.timings.ran), "cached": dict(self.timings.cached)},
+            "pending": [dataclasses.asdict(s) for s in self.pending],
+            "cells": cells,
+            "estimate": estimate(self.out / HISTORY, self.timings.ran, cells["to_run"]),
+        }
+
+    def _step(self, kind: str, path: Path, key: str, build: Callable[[Path], object], note: str = "") -> bool:
         """Run ``build(path)`` unless its ``key`` is cached; time it under ``kind`` (timings.json
-        keeps the keys it always had: the report is not timed) and log it in ``ran``."""
+        keeps the keys it always had: the report is not timed) and log it in ``ran``. Returns
+        whether ``path`` holds the step's output now (in a dry run: whether it is cached)."""
         st = CachedStep(path, key)
+        if self.dry_run:
+            if not st.done:
+                self.pending.append(StepRun(kind, str(path.relative_to(self.out))))
+            self.timings.count(kind, not st.done)
+            return st.done
         if note and not st.done:
             _log(note)
         with self.timings.timed(kind) if kind != "report" else contextlib.nullcontext():
@@ -196,6 +233,7 @@ class Bench:
             self.ran.append(StepRun(kind, str(path.relative_to(self.out))))
         if kind != "report":
             self.timings.count(kind, ran)
+        return True
 
     # ---- generate -------------------------------------------------------------------------------
     def generate(self) -> None:
@@ -275,7 +313,13 @@ class Bench:
         from hsr_curate.plan.stage import plan_instruction, write_plan
         from hsr_curate.skills.skillset import SkillSet
 
-        skillset = SkillSet.load(self.skills_dir)
+        skillsets: list[SkillSet] = []  # loaded by the first plan that is not cached
+
+        def skillset() -> SkillSet:
+            if not skillsets:
+                skillsets.append(SkillSet.load(self.skills_dir))
+            return skillsets[0]
+
         self.plan_files: dict[tuple[str, str], Path] = {}
         for v in self.variants:
             if v.method in (None, ORACLE):
@@ -290,7 +334,7 @@ class Bench:
 
                 def make(p: Path, spec=spec, pcfg=pcfg, human=human) -> None:
                     write_plan(
-                        plan_instruction(spec.instruction, pcfg, skillset=skillset, human_plan=human), p
+                        plan_instruction(spec.instruction, pcfg, skillset=skillset(), human_plan=human), p
                     )
 
                 self._step("plan", path, plan_key(self.skills_key, pcfg, spec, v.plan_tag), make)
@@ -310,24 +354,29 @@ class Bench:
                 if v.method == ORACLE:
                     first = v.first_subtask_only
                     key = oracle_key(self.prior_key, spec, first)
-                    self._step(
+                    present = self._step(
                         "retrieve", rdir, key,
                         lambda p, spec=spec, first=first: write_oracle(self.prior, spec, p, first),
                     )  # fmt: skip
                 else:
                     plan_path = self.plan_files[(v.plan_tag, spec.name)]
+                    if not plan_path.is_file():  # a dry run: the plan, and so this key, comes later
+                        self.pending.append(StepRun("retrieve", str(rdir.relative_to(self.out))))
+                        self.timings.count("retrieve", True)
+                        continue
                     rcfg = RetrieveConfig(method=v.method, seed=cfg.data_seed, no_copy=True, **v.retrieve)
                     key = retrieve_key(
                         self.prior_key, self.skills_key, rcfg, plan_path.read_text(), spec, cfg.target_demos
                     )
-                    self._step(
+                    present = self._step(
                         "retrieve", rdir, key,
                         lambda p, rcfg=rcfg, pp=plan_path, n=spec.name: retrieve(
                             self.prior, self.targets[n], p, cfg=rcfg, plan=pp
                         ),
                         note=f"retrieve  {v.name:<20} {spec.name}",
                     )  # fmt: skip
-                self.retrieved[(v.name, spec.name)] = _describe_retrieval(rdir, key, v.train_mode)
+                if present:
+                    self.retrieved[(v.name, spec.name)] = _describe_retrieval(rdir, key, v.train_mode)
 
     # ---- cells: train + eval ------------------------------------------------------------------------
     def cells(self) -> list[tuple[Variant, TaskSpec, Cell]]:
@@ -339,6 +388,8 @@ class Bench:
         for v in self.variants:
             for spec in self.specs:
                 r = self.retrieved.get((v.name, spec.name))
+                if v.method is not None and r is None:  # a dry run: its retrieval would run first
+                    continue
                 for seed in cfg.seeds:
                     tcfg = TrainConfig(
                         mode=v.train_mode, seed=seed, obs=cfg.obs, image_size=cfg.image_size,
@@ -363,20 +414,27 @@ class Bench:
                     out.append((v, spec, cell))
         return out
 
-    def run_cells(self, cells: list[Cell]) -> dict[str, dict]:
-        """Train and evaluate every cell not already cached, on ``jobs`` processes; run_dir -> eval."""
+    @staticmethod
+    def partition(cells: list[Cell]) -> tuple[dict[str, dict], list[Cell], list[Cell], dict[str, Cell]]:
+        """(run_dir -> cached eval, cells to train, twins to copy, twin_key -> the cell copied from).
+
+        Cells with the same inputs under two names (e.g. two plans that retrieve the same frames)
+        train once; the others get a copy of the result (a finished cell is the preferred source).
+        """
         done = {c.run_dir: ev for c in cells if (ev := c.cached_eval()) is not None}
         todo = [c for c in cells if c.run_dir not in done]
-        for _ in done:
-            self.timings.count("train", False)
-            self.timings.count("eval", False)
-        # cells with the same inputs under two names (e.g. two plans that retrieve the same frames)
-        # train once; the others get a copy of the result (a finished cell is the preferred source)
         source: dict[str, Cell] = {}
         for c in [*(c for c in cells if c.run_dir in done), *todo]:
             source.setdefault(c.twin_key, c)
         twins = [c for c in todo if source[c.twin_key] is not c]
-        todo = [c for c in todo if source[c.twin_key] is c]
+        return done, [c for c in todo if source[c.twin_key] is c], twins, source
+
+    def run_cells(self, cells: list[Cell]) -> dict[str, dict]:
+        """Train and evaluate every cell not already cached, on ``jobs`` processes; run_dir -> eval."""
+        done, todo, twins, source = self.partition(cells)
+        for _ in done:
+            self.timings.count("train", False)
+            self.timings.count("eval", False)
         if todo:
             self._train_and_evaluate(todo, done)
         if twins:
@@ -499,6 +557,31 @@ def check_base_checkpoint(path: Path, obs: str) -> Path:
             f"{path / 'policy.json'}: field 'config.obs' is '{cfg.obs}', the bench's obs is '{obs}'"
         )
     return path
+
+
+def estimate(history: Path, to_run: dict[str, int], cells: int) -> dict | None:
+    """Seconds the steps ``to_run`` and ``cells`` cells would take, at the pace of the newest
+    run in ``history`` that computed each kind (cells: its wall seconds per evaluated cell, on
+    that run's processes); None when no earlier run computed any of them."""
+    if not history.is_file():
+        return None
+    runs = [json.loads(line) for line in history.read_text().splitlines() if line.strip()]
+    seconds: dict[str, float] = {}
+    for kind, n in {**to_run, "cells": cells}.items():
+        if n <= 0 or kind in ("train", "eval", "copy"):  # cells are timed by their wall time
+            continue
+        stage, count = ("cells (wall)", "eval") if kind == "cells" else (kind, kind)
+        rec = next((r for r in reversed(runs) if r["ran"].get(count, 0) and stage in r["seconds"]), None)
+        if rec is not None:
+            seconds[kind] = round(n * rec["seconds"][stage] / rec["ran"][count], 1)
+    if not seconds:
+        return None
+    return {"seconds": seconds, "total": round(sum(seconds.values()), 1)}
+
+
+def preview_steps(cfg: BenchConfig, out: str | Path) -> dict:
+    """``bench --dry-run``: :meth:`Bench.preview`; reads BENCH_DIR (which may not exist), writes nothing."""
+    return Bench(cfg, Path(out), dry_run=True).preview()
 
 
 def run_bench(cfg: BenchConfig, out: str | Path) -> pd.DataFrame:

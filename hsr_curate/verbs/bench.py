@@ -42,6 +42,14 @@ def bench(
     ] = None,
     config: Annotated[Path | None, typer.Option("--config", help="YAML config (section 'bench').")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    dry_run: Annotated[
+        bool,
+        typer.Option(
+            "--dry-run",
+            help="Say which steps are cached and which would run, with a time estimate from earlier runs "
+            "in --out; compute and write nothing.",
+        ),
+    ] = False,
     *,
     cfg: BenchConfig,
 ) -> None:
@@ -62,6 +70,9 @@ def bench(
 
     if compare is not None and not compare.is_file():
         raise HsrError(f"{compare}: --compare file not found")
+    if dry_run:
+        _print_preview(cfg, out, json_)
+        return
     b = run_steps(cfg, out)
     df, timings = b.results, b.timings_record
     comparison = compare_with_record(df, compare) if compare is not None else None
@@ -76,6 +87,21 @@ def bench(
     if comparison is not None:
         console.print(Markdown(comparison["markdown"]))
     console.print(f"results: {out / 'results.md'}, {out / 'results.csv'}, {out / 'results.png'}")
+
+
+def _print_preview(cfg: BenchConfig, out: Path, json_: bool) -> None:
+    from hsr_curate.bench.report import preview_lines, preview_table
+    from hsr_curate.bench.runner import HISTORY, preview_steps
+    from hsr_curate.console import out as console
+    from hsr_curate.console import print_json
+
+    preview = preview_steps(cfg, out)
+    if json_:
+        print_json({"out": str(out), "dry_run": True, **preview})
+        return
+    console.print(preview_table(preview))
+    for line in preview_lines(preview, out / HISTORY):
+        console.print(line)
 
 
 def register(app: typer.Typer) -> None:

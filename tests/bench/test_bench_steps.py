@@ -229,3 +229,46 @@ def test_a_checkpoint_dir_as_base_policy(sim_prior: Path, tmp_path: Path) -> Non
     with pytest.raises(HsrError, match=r"policy.json: not valid JSON"):
         runner.run_steps(cfg.model_copy(update={"base_policy": Path(moved)}), tmp_path / "c")
     assert not (tmp_path / "c").exists()  # checked before any step wrote
+
+
+def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_path: Path) -> None:
+    """``bench --dry-run``: the cached steps, the steps and cells a run would compute, and a time
+    estimate from the BENCH_DIR's earlier runs; it computes and writes nothing."""
+    from typer.testing import CliRunner
+
+    from hsr_curate.bench import runner
+    from hsr_curate.cli import app
+    from hsr_curate.config import BENCH_PRESETS, BenchConfig
+
+    cfg = BenchConfig(**{**BENCH_PRESETS["tiny"], "prior": sim_prior, "methods": ["bc", "random"]})
+    out = tmp_path / "b"
+    fresh = runner.preview_steps(cfg, out)
+    assert not out.exists()
+    to_run = {"generate": 1, "cluster+score": 1, "plan": 1, "retrieve": 1}  # the prior is given
+    assert fresh["steps"] == {"to_run": to_run, "cached": {}}
+    # bc's cell reads no retrieval: it is known to train; random's waits for its retrieval's key
+    assert fresh["cells"] == {"total": 2, "cached": 0, "train": 1, "copy": 0, "unknown": 1, "to_run": 2}
+    assert fresh["estimate"] is None
+
+    runner.run_steps(cfg, out)
+    files = sorted(p.relative_to(out) for p in out.rglob("*"))
+    again = runner.preview_steps(cfg, out)
+    assert again["steps"]["to_run"] == {} and again["pending"] == [] and again["estimate"] is None
+    assert again["cells"]["cached"] == 2 and again["cells"]["to_run"] == 0
+
+    # a second seed: two cells to train, at the first run's pace per cell
+    two = cfg.model_copy(update={"seeds": [0, 1]})
+    more = runner.preview_steps(two, out)
+    assert more["cells"] == {"total": 4, "cached": 2, "train": 2, "copy": 0, "unknown": 0, "to_run": 2}
+    history = json.loads((out / runner.HISTORY).read_text())
+    per_cell = history["seconds"]["cells (wall)"] / history["ran"]["eval"]
+    assert more["estimate"] == {"seconds": {"cells": round(2 * per_cell, 1)}, "total": round(2 * per_cell, 1)}
+
+    args = ["bench", "--preset", "tiny", "--prior", str(sim_prior), "--methods", "bc,random"]
+    args += ["--seeds", "0,1", "--out", str(out)]
+    res = CliRunner().invoke(app, [*args, "--dry-run", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["cells"] == more["cells"]
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == files  # nothing written
+    ran = runner.run_steps(two, out)  # and the run does what the preview said
+    assert [k for k, _ in _ran(ran) if k in ("train", "copy")] == ["train", "train"]
