@@ -321,6 +321,8 @@ class Bench:
             return skillsets[0]
 
         self.plan_files: dict[tuple[str, str], Path] = {}
+        # a dry run's plans that are not cached (a plan file left by other settings is not the plan)
+        self.plans_pending: set[Path] = set()
         for v in self.variants:
             if v.method in (None, ORACLE):
                 continue
@@ -337,7 +339,8 @@ class Bench:
                         plan_instruction(spec.instruction, pcfg, skillset=skillset(), human_plan=human), p
                     )
 
-                self._step("plan", path, plan_key(self.skills_key, pcfg, spec, v.plan_tag), make)
+                if not self._step("plan", path, plan_key(self.skills_key, pcfg, spec, v.plan_tag), make):
+                    self.plans_pending.add(path)
                 self.plan_files[(v.plan_tag, spec.name)] = path
 
     # ---- retrieve ---------------------------------------------------------------------------------
@@ -360,7 +363,7 @@ class Bench:
                     )  # fmt: skip
                 else:
                     plan_path = self.plan_files[(v.plan_tag, spec.name)]
-                    if not plan_path.is_file():  # a dry run: the plan, and so this key, comes later
+                    if plan_path in self.plans_pending:  # a dry run: the plan, and so this key, comes later
                         self.pending.append(StepRun("retrieve", str(rdir.relative_to(self.out))))
                         self.timings.count("retrieve", True)
                         continue

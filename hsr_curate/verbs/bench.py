@@ -59,6 +59,7 @@ def bench(
     (Table I, budgets, the paired difference HSR − best baseline with a bootstrap CI), results.png,
     timings.json (this run's seconds per stage) and timings-history.jsonl (a line per run: its times,
     and how many steps of each stage it computed or found cached).
+    --dry-run reads --out and says what a run would compute, without computing or writing anything.
     Precedence: defaults < --preset < --config < flags.
     """
     from rich.markdown import Markdown

@@ -255,6 +255,14 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     again = runner.preview_steps(cfg, out)
     assert again["steps"]["to_run"] == {} and again["pending"] == [] and again["estimate"] is None
     assert again["cells"]["cached"] == 2 and again["cells"]["to_run"] == 0
+    # a plan file left by other settings is not the plan: its retrieval and cell wait for the new one
+    plan = next((out / "plans").rglob("*.json"))
+    key_file = plan.with_name(f".{plan.name}.key")
+    key = key_file.read_text()
+    key_file.write_text("other settings")
+    stale = runner.preview_steps(cfg, out)
+    assert stale["steps"]["to_run"] == {"plan": 1, "retrieve": 1} and stale["cells"]["unknown"] == 1
+    key_file.write_text(key)
 
     # a second seed: two cells to train, at the first run's pace per cell
     two = cfg.model_copy(update={"seeds": [0, 1]})
