@@ -9,6 +9,7 @@ already in the local HF cache) can be chosen instead.
 from __future__ import annotations
 
 import hashlib
+import json
 import threading
 from functools import lru_cache
 from pathlib import Path
@@ -94,14 +95,12 @@ class TextEmbedder:
         path = self.cache_dir / self.CACHE_FILE
         try:
             with np.load(path, allow_pickle=False) as z:
-                texts, vecs = z["texts"], z["vectors"]
+                texts, vecs = json.loads(z["texts"].tobytes()), z["vectors"]
+            return dict(zip(texts, vecs, strict=True))
         except FileNotFoundError:
             return {}
-        except (ValueError, OSError, KeyError, EOFError):
-            return {}  # a corrupt cache is rebuilt, never trusted
-        if len(texts) != len(vecs):
-            return {}
-        return dict(zip(texts.tolist(), vecs, strict=True))
+        except (ValueError, OSError, KeyError, EOFError, TypeError):
+            return {}  # a corrupt cache (or a length mismatch) is rebuilt, never trusted
 
     def _load_cache(self) -> dict[str, np.ndarray]:
         if self._mem is None:
@@ -118,7 +117,8 @@ class TextEmbedder:
         texts = list(mem)
         vecs = np.stack([mem[t] for t in texts]).astype(np.float32)
         with atomic_file(self.cache_dir / self.CACHE_FILE) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, texts=np.array(texts, dtype=str), vectors=vecs)
+            # texts as UTF-8 JSON bytes: a numpy string array pads every text to the longest one
+            np.savez(fh, texts=np.frombuffer(json.dumps(texts).encode(), np.uint8), vectors=vecs)
 
     # -- api ------------------------------------------------------------------------------------
     def embed(self, texts: list[str], show_progress: bool = False) -> np.ndarray:

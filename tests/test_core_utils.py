@@ -66,11 +66,12 @@ def test_text_embedders_sharing_a_cache_keep_each_others_strings(tmp_path: Path)
     a, b = TextEmbedder(cache_dir=tmp_path / "emb"), TextEmbedder(cache_dir=tmp_path / "emb")
     assert a._load_cache() == {} and b._load_cache() == {}  # both read the cache before either saved
     va, vb = a.embed(["open the drawer"]), b.embed(["turn on the stove"])
+    vu = b.embed(["mets la crème brûlée au four"])  # not ASCII: the texts are stored as UTF-8
     assert sorted(p.name for p in (tmp_path / "emb").iterdir()) == ["embeddings.npz"]
     c = TextEmbedder(cache_dir=tmp_path / "emb")
-    vc = c.embed(["turn on the stove", "open the drawer"])
+    vc = c.embed(["turn on the stove", "open the drawer", "mets la crème brûlée au four"])
     assert c.last_computed == 0
-    assert np.array_equal(vc[0], vb[0]) and np.array_equal(vc[1], va[0])
+    assert np.array_equal(vc[0], vb[0]) and np.array_equal(vc[1], va[0]) and np.array_equal(vc[2], vu[0])
     (tmp_path / "emb" / "embeddings.npz").write_bytes(b"not a zip")  # corrupt: rebuilt, not trusted
     d = TextEmbedder(cache_dir=tmp_path / "emb")
     assert np.allclose(d.embed(["open the drawer"]), va, atol=1e-6) and d.last_computed == 1

@@ -291,9 +291,9 @@ def preview_table(preview: dict):
     they would take at the pace of the newest earlier run that computed them."""
     from rich.table import Table
 
-    steps, cells, est = preview["steps"], preview["cells"], preview["estimate"] or {"seconds": {}}
     from hsr_curate.bench.runner import STEPS
 
+    steps, cells, est = preview["steps"], preview["cells"], preview["estimate"] or {"seconds": {}}
     title = "bench --dry-run: nothing computed or written"
     t = Table("stage", "cached", "to run", "estimated minutes", title=title)
     for kind in (k for k in STEPS if k in steps["cached"] or k in steps["to_run"]):
