@@ -177,14 +177,18 @@ class Bench:
             self.base_dir = check_base_checkpoint(cfg.base_policy, cfg.obs)
             self.base_key = checkpoint_key(cfg.base_policy)
 
-    def run(self) -> pd.DataFrame:
-        """Every step in order; returns the results table."""
+    def _data_steps(self) -> None:
+        """The steps before the cells, in order: every retrieval a cell reads, and what it needs."""
         self.generate()
         self.base()
         if any(v.method not in (None, ORACLE) for v in self.variants):
             self.cluster_score()
             self.plan()
         self.retrieve()
+
+    def run(self) -> pd.DataFrame:
+        """Every step in order; returns the results table."""
+        self._data_steps()
         cells = self.cells()
         evals = self.run_cells([c for _, _, c in cells])
         return self.report(cells, evals)
@@ -196,12 +200,7 @@ class Bench:
         they count as ``unknown`` (at most that many more cells train; fewer where they turn out
         to be twins of other cells).
         """
-        self.generate()
-        self.base()
-        if any(v.method not in (None, ORACLE) for v in self.variants):
-            self.cluster_score()
-            self.plan()
-        self.retrieve()
+        self._data_steps()
         known = [c for _, _, c in self.cells()]
         done, todo, twins, _ = self.partition(known)
         total = len(self.variants) * len(self.specs) * len(self.cfg.seeds)
@@ -562,13 +561,30 @@ def check_base_checkpoint(path: Path, obs: str) -> Path:
     return path
 
 
+def _history_line(history: Path, number: int, line: str) -> dict | None:
+    """One run's record from ``timings-history.jsonl`` (None for a blank line), or one error line."""
+    from hsr_curate.errors import DataError
+
+    if not line.strip():
+        return None
+    try:
+        rec = json.loads(line)
+    except ValueError:
+        rec = None
+    ok = isinstance(rec, dict) and all(isinstance(rec.get(k), dict) for k in ("seconds", "ran"))
+    if not ok:
+        raise DataError(f"{history}: line {number}: not a bench run's record (JSON with 'seconds' and 'ran')")
+    return rec
+
+
 def estimate(history: Path, to_run: dict[str, int], cells: int) -> dict | None:
     """Seconds the steps ``to_run`` and ``cells`` cells would take, at the pace of the newest
     run in ``history`` that computed each kind (cells: its wall seconds per evaluated cell, on
     that run's processes); None when no earlier run computed any of them."""
     if not history.is_file():
         return None
-    runs = [json.loads(line) for line in history.read_text().splitlines() if line.strip()]
+    runs = [_history_line(history, i, line) for i, line in enumerate(history.read_text().splitlines(), 1)]
+    runs = [r for r in runs if r is not None]
     seconds: dict[str, float] = {}
     for kind, n in {**to_run, "cells": cells}.items():
         if n <= 0 or kind in ("train", "eval", "copy"):  # cells are timed by their wall time

@@ -239,6 +239,7 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     from hsr_curate.bench import runner
     from hsr_curate.cli import app
     from hsr_curate.config import BENCH_PRESETS, BenchConfig
+    from hsr_curate.errors import DataError
 
     cfg = BenchConfig(**{**BENCH_PRESETS["tiny"], "prior": sim_prior, "methods": ["bc", "random"]})
     out = tmp_path / "b"
@@ -278,5 +279,10 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["cells"] == more["cells"]
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == files  # nothing written
+    (out / runner.HISTORY).write_text(json.dumps(history) + "\n{not json\n")
+    bad = CliRunner().invoke(app, [*args, "--dry-run"])  # the CLI's entry point prints it as one line
+    assert isinstance(bad.exception, DataError)
+    assert str(bad.exception).startswith(f"{out / runner.HISTORY}: line 2: not a bench run's record")
+    (out / runner.HISTORY).write_text(json.dumps(history) + "\n")
     ran = runner.run_steps(two, out)  # and the run does what the preview said
     assert [k for k, _ in _ran(ran) if k in ("train", "copy")] == ["train", "train"]
