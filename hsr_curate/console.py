@@ -58,6 +58,11 @@ def print_json(obj: Any) -> None:
     sys.stdout.flush()
 
 
+def duration(seconds: float) -> str:
+    """``~40 s`` / ``~12 min``: an estimate, rounded as one."""
+    return f"~{seconds:.0f} s" if seconds < 90 else f"~{seconds / 60:.0f} min"
+
+
 def warn(msg: str) -> None:
     err.print(f"[yellow]warning:[/yellow] {msg}")
 

@@ -308,6 +308,8 @@ def preview_table(preview: dict):
 
 def preview_lines(preview: dict, history: Path) -> list[str]:
     """What the dry run's table cannot say: copies, cells waiting for a retrieval, the estimate's basis."""
+    from hsr_curate.console import duration
+
     cells, est = preview["cells"], preview["estimate"]
     lines = [f"cells: {cells['total']} in all, {cells['cached']} cached, {cells['train']} to train"]
     if cells["copy"]:
@@ -326,7 +328,7 @@ def preview_lines(preview: dict, history: Path) -> list[str]:
     timed = set(est["seconds"]) if est else set()
     if timed:
         lines.append(
-            f"estimate ~{est['total'] / 60:.0f} min for {', '.join(sorted(timed))}: each at the pace of the "
+            f"estimate {duration(est['total'])} for {', '.join(sorted(timed))}: each at the pace of the "
             f"newest earlier run that computed it ({history}; cells at that run's --jobs)"
         )
     if untimed := sorted(to_run - timed):

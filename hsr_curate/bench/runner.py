@@ -44,7 +44,7 @@ from hsr_curate.bench.oracle import write_oracle
 from hsr_curate.bench.variants import ORACLE, Variant, variants
 from hsr_curate.cache import stable_hash
 from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveConfig, ScoreConfig, TrainConfig
-from hsr_curate.console import info
+from hsr_curate.console import duration, info
 from hsr_curate.data.manifest import subset_dir
 from hsr_curate.errors import HsrError
 from hsr_curate.fsutil import write_text_atomic
@@ -452,7 +452,10 @@ class Bench:
         """Run ``todo`` on ``jobs`` processes, adding each evaluation to ``done``."""
         from hsr_curate.console import progress
 
-        _log(f"training and evaluating {len(todo)} cells on {min(self.cfg.jobs, len(todo))} process(es)")
+        est = estimate(self.out / HISTORY, {}, len(todo))  # the pace of this dir's last run with cells
+        pace = f", {duration(est['total'])} at this dir's last pace" if est else ""
+        jobs = min(self.cfg.jobs, len(todo))
+        _log(f"training and evaluating {len(todo)} cells on {jobs} process(es){pace}")
         t0 = time.perf_counter()
         with progress() as bar:
             task = bar.add_task("bench cells", total=len(todo), status="")
