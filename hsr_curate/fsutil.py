@@ -29,7 +29,7 @@ import re
 import secrets
 import shutil
 import socket
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from hsr_curate.errors import HsrError
@@ -110,12 +110,14 @@ def lock_path(out: str | Path) -> Path:
 
 
 @contextlib.contextmanager
-def output_lock(out: str | Path) -> Iterator[None]:
+def output_lock(out: str | Path, wait: Callable[[str], None] | None = None) -> Iterator[None]:
     """Hold ``.NAME.lock`` beside ``out`` for the block; another holder means HsrError.
 
-    Re-entrant within a process (a stage may hold it for its whole run and still use
-    :func:`atomic_dir` inside). The file is removed on release; a lock taken on a file that was
-    meanwhile removed is retried, so unlinking cannot let two writers in.
+    With ``wait`` (a cache entry that one run should compute and the others then read), another
+    holder is waited for instead: ``wait`` is called once with the holder's line, then the lock is
+    taken when it is free. Re-entrant within a process (a stage may hold it for its whole run and
+    still use :func:`atomic_dir` inside). The file is removed on release; a lock taken on a file
+    that was meanwhile removed is retried, so unlinking cannot let two writers in.
     """
     import fcntl
 
@@ -125,17 +127,27 @@ def output_lock(out: str | Path) -> Iterator[None]:
         return
     path = lock_path(key)
     path.parent.mkdir(parents=True, exist_ok=True)
+    told = False
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 64, 0).decode(errors="replace").strip()
-            os.close(fd)
-            raise HsrError(
-                f"{out}: another run is writing this output ({path}: {holder or 'locked'}); "
-                "wait for it or choose another --out"
-            ) from None
+            if wait is None:
+                os.close(fd)
+                raise HsrError(
+                    f"{out}: another run is writing this output ({path}: {holder or 'locked'}); "
+                    "wait for it or choose another --out"
+                ) from None
+            if not told:
+                wait(holder or "locked")
+                told = True
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)  # Ctrl-C here raises KeyboardInterrupt: the fd is closed
+            except BaseException:
+                os.close(fd)
+                raise
         try:
             same = os.path.samestat(os.fstat(fd), os.stat(path))
         except FileNotFoundError:

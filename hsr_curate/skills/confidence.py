@@ -28,9 +28,9 @@ import pandas as pd
 
 from hsr_curate.cache import cache_root, file_fingerprint, stable_hash
 from hsr_curate.config import ScoreConfig, TrainConfig
-from hsr_curate.console import dumps
+from hsr_curate.console import dumps, info
 from hsr_curate.errors import DataError, HsrError
-from hsr_curate.fsutil import atomic_cache_dir, atomic_dir, check_writable
+from hsr_curate.fsutil import atomic_cache_dir, atomic_dir, check_writable, output_lock
 
 SCORE_FILE = "score.json"
 
@@ -142,19 +142,48 @@ def aggregate(
 def _train_or_load(
     frames, train_eps: list[int], cfg: ScoreConfig, key: str, show_progress: bool, env_state_key: str | None
 ):
-    """The bundled policy trained on the train split: from the cache, or trained and cached."""
-    from hsr_curate.console import progress
+    """The bundled policy trained on the train split: from the cache, or trained and cached.
+
+    One run trains an entry; another run with the same key waits for it and reads its result,
+    instead of resuming from (and deleting) the checkpoints the first one is writing.
+    """
     from hsr_curate.scale.engine import engine_from
     from hsr_curate.scale.jobs import ShardedEmbedder
-    from hsr_curate.train.policy import BundledConfig, Normalizer, read_checkpoint, save_checkpoint
-    from hsr_curate.train.trainer import FitOptions, Phase, Pool, fit
+    from hsr_curate.train.policy import read_checkpoint
+    from hsr_curate.train.trainer import Pool
 
     done = cache_root() / "score" / key
+    work = done.with_name(done.name + ".partial")
     # the encoding part runs on --engine (identical vectors on every engine); the finetune is one job
     text = ShardedEmbedder(None, engine=engine_from(cfg.engine)).embed(frames.tasks)
-    if (done / "policy.json").is_file():
-        model, bcfg, norm, _ = read_checkpoint(done)
-        return model, Pool(frames, norm, text, bcfg.chunk), True
+
+    def waiting(holder: str) -> None:
+        info(f"score: waiting for the run that trains {done} ({holder})")
+
+    with output_lock(work, wait=waiting):
+        if (done / "policy.json").is_file():
+            model, bcfg, norm, _ = read_checkpoint(done)
+            return model, Pool(frames, norm, text, bcfg.chunk), True
+        model, pool = _train(frames, train_eps, cfg, key, show_progress, env_state_key, text, done, work)
+        return model, pool, False
+
+
+def _train(
+    frames,
+    train_eps: list[int],
+    cfg: ScoreConfig,
+    key: str,
+    show_progress: bool,
+    env_state_key: str | None,
+    text: np.ndarray,
+    done: Path,
+    work: Path,
+):
+    """Train the scoring policy in ``work`` (resumable) and cache it at ``done``; (model, pool)."""
+    from hsr_curate.console import progress
+    from hsr_curate.train.policy import BundledConfig, Normalizer, save_checkpoint
+    from hsr_curate.train.trainer import FitOptions, Phase, Pool, fit
+
     train_idx = np.flatnonzero(np.isin(frames.episode, train_eps))
     norm = Normalizer.fit(frames.state[train_idx], frames.action[train_idx])
     policy = TrainConfig(obs=cfg.obs)  # the train stage's policy for these inputs: one set of defaults
@@ -171,7 +200,6 @@ def _train_or_load(
         env_state_key=env_state_key,
     )
     pool = Pool(frames, norm, text, bcfg.chunk)
-    work = done.with_name(done.name + ".partial")
     opts = FitOptions(
         batch_size=cfg.batch_size, lr=policy.lr, seed=cfg.seed, save_every=max(1, cfg.steps // 4)
     )
@@ -186,7 +214,7 @@ def _train_or_load(
     with atomic_cache_dir(done) as tmp:
         save_checkpoint(tmp, res.model, bcfg, norm, {"score": {"key": key}})
     shutil.rmtree(work, ignore_errors=True)
-    return res.model, pool, False
+    return res.model, pool
 
 
 def _clustering_files(d: Path) -> list[Path]:

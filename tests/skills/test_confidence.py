@@ -142,6 +142,55 @@ def test_score_end_to_end(scored_prior, tmp_path, monkeypatch):
     assert [s["L_val"] for s in again.skills] == [s["L_val"] for s in rep.skills]
 
 
+OTHER_RUN = """
+import sys, time
+from pathlib import Path
+from hsr_curate.fsutil import output_lock
+work, aside, done, marker = map(Path, sys.argv[1:])
+with output_lock(work):  # what a run training this entry holds
+    marker.write_text("training")
+    time.sleep(1.5)
+    aside.rename(done)  # its policy lands in the cache
+"""
+
+
+def test_a_run_waits_for_another_that_trains_the_same_entry_and_reads_its_policy(
+    scored_prior, tmp_path, monkeypatch, capsys
+):
+    """Two runs of one key (two terminals): the second neither trains nor touches the first's
+    checkpoints; it waits, says so, and reads the policy the first one caches."""
+    import subprocess
+    import sys
+    import time
+
+    from hsr_curate.config import ScoreConfig
+    from hsr_curate.skills.confidence import run_score
+
+    monkeypatch.setenv("HSR_CURATE_CACHE", str(tmp_path / "cache"))
+    skills = _skills_dir(tmp_path / "skills")
+    cfg = ScoreConfig(steps=6, batch_size=8, use_images=False)
+    first = run_score(scored_prior, skills, cfg, out=tmp_path / "s1", show_progress=False)
+    done = tmp_path / "cache" / "score" / first.cache_key
+    aside, marker = tmp_path / "entry", tmp_path / "marker"
+    done.rename(aside)  # as if the first run were still training it
+    work = done.with_name(done.name + ".partial")
+    child = subprocess.Popen([sys.executable, "-c", OTHER_RUN, str(work), str(aside), str(done), str(marker)])
+    try:
+        for _ in range(300):
+            if marker.exists():
+                break
+            time.sleep(0.05)
+        capsys.readouterr()
+        second = run_score(scored_prior, skills, cfg, out=tmp_path / "s2", show_progress=False)
+    finally:
+        child.wait(timeout=60)
+    assert child.returncode == 0
+    assert "waiting for the run that trains" in capsys.readouterr().err
+    assert second.reused_finetune
+    assert [s["L_val"] for s in second.skills] == [s["L_val"] for s in first.skills]
+    assert not work.exists() and not (work.parent / f".{work.name}.lock").exists()
+
+
 def test_score_verb_json(scored_prior, tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
