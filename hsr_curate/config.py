@@ -130,7 +130,7 @@ LOWDIM_TRAIN_DEFAULTS: dict[str, Any] = {
     "layers": 3,
     # 2000 + 2000: the steps of the BC calibration (benchmarks/bench_validity.py, docs/RESULTS.md),
     # chosen before the comparison; bench --preset paper-cpu takes ~2 h with them on the record's
-    # 2 cores, over the 90-minute target (docs/RESULTS.md section 2)
+    # 2 cores (124.6 min measured), over the 90-minute target (docs/RESULTS.md section 2)
     "pretrain_steps": 2000,
     "finetune_steps": 2000,
     "use_images": False,
@@ -579,7 +579,7 @@ class BenchConfig(StageConfig):
 
 #: Paper-CPU: the paper's whole protocol (10 targets x every method and plan ablation x 3 seeds x
 #: 50 rollouts, 5 target demos, 20 prior demos per task) on object state: ~2 h on the record's 2
-#: cores, ~40 min per seed, ~5 h on a 3x slower CPU (docs/RESULTS.md sections 2 and 5).
+#: cores (a 2-core AMD EPYC), ~40 min per seed, ~5 h on a 3x slower CPU (docs/RESULTS.md sections 2, 5).
 PAPER_CPU_METHODS = [
     "bc", "random", "all", "language", "flow", "strap", "br", "iwr", "hsr",
     "hsr-plan-llm", "hsr-plan-llm+skills", "hsr-plan-human", "oracle",
