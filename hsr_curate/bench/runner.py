@@ -61,12 +61,15 @@ class Timings:
     """Seconds per step kind; cells' train/eval are summed over workers (CPU-seconds of those steps).
 
     ``ran`` / ``cached`` count the steps of each kind this run computed / found in the cache, so a
-    near-zero time reads as "cached", not as "fast".
+    near-zero time reads as "cached", not as "fast". ``parts`` splits a kind whose steps differ in
+    size (``generate:prior`` against ``generate:targets``): seconds and steps computed of each, so
+    an estimate paces a part by its own steps.
     """
 
     steps: dict[str, float] = field(default_factory=dict)
     ran: dict[str, int] = field(default_factory=dict)
     cached: dict[str, int] = field(default_factory=dict)
+    parts: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @contextmanager
     def timed(self, name: str) -> Iterator[None]:
@@ -79,9 +82,15 @@ class Timings:
     def add(self, name: str, seconds: float) -> None:
         self.steps[name] = self.steps.get(name, 0.0) + seconds
 
-    def count(self, kind: str, ran: bool) -> None:
+    def count(self, kind: str, ran: bool, part: str | None = None, seconds: float = 0.0) -> None:
+        """One step of ``kind`` computed (``ran``) or cached; a computed one of a ``part`` adds its
+        ``seconds`` to that part."""
         counts = self.ran if ran else self.cached
         counts[kind] = counts.get(kind, 0) + 1
+        if ran and part is not None:
+            rec = self.parts.setdefault(f"{kind}:{part}", {"seconds": 0.0, "ran": 0})
+            rec["seconds"] += seconds
+            rec["ran"] += 1
 
     def ordered(self) -> dict[str, float]:
         """Seconds of every kind that ran or was cached, in :data:`STEPS` order, then the wall times."""
@@ -98,6 +107,9 @@ class Timings:
             "seconds": {k: round(s, 1) for k, s in self.ordered().items()},
             "ran": dict(self.ran),
             "cached": dict(self.cached),
+            "parts": {
+                k: {"seconds": round(v["seconds"], 1), "ran": int(v["ran"])} for k, v in self.parts.items()
+            },
         }
 
 
@@ -211,27 +223,37 @@ class Bench:
             "steps": {"to_run": dict(self.timings.ran), "cached": dict(self.timings.cached)},
             "pending": [dataclasses.asdict(s) for s in self.pending],
             "cells": cells,
-            "estimate": estimate(self.out / HISTORY, self.timings.ran, cells["to_run"]),
+            "estimate": estimate(
+                self.out / HISTORY,
+                self.timings.ran,
+                cells["to_run"],
+                {p: int(v["ran"]) for p, v in self.timings.parts.items()},
+            ),
         }
 
-    def _step(self, kind: str, path: Path, key: str, build: Callable[[Path], object], note: str = "") -> bool:
+    def _step(
+        self, kind: str, path: Path, key: str, build: Callable[[Path], object], note: str = "",
+        part: str | None = None,
+    ) -> bool:  # fmt: skip
         """Run ``build(path)`` unless its ``key`` is cached; time it under ``kind`` (timings.json
-        keeps the keys it always had: the report is not timed) and log it in ``ran``. Returns
-        whether ``path`` holds the step's output now (in a dry run: whether it is cached)."""
+        keeps the keys it always had: the report is not timed) and log it in ``ran``; ``part``
+        also times it under ``kind:part`` (:class:`Timings`). Returns whether ``path`` holds the
+        step's output now (in a dry run: whether it is cached)."""
         st = CachedStep(path, key)
         if self.dry_run:
             if not st.done:
                 self.pending.append(StepRun(kind, str(path.relative_to(self.out))))
-            self.timings.count(kind, not st.done)
+            self.timings.count(kind, not st.done, part)
             return st.done
         if note and not st.done:
             _log(note)
+        t0 = time.perf_counter()
         with self.timings.timed(kind) if kind != "report" else contextlib.nullcontext():
             ran = st.run(build)
         if ran:
             self.ran.append(StepRun(kind, str(path.relative_to(self.out))))
         if kind != "report":
-            self.timings.count(kind, ran)
+            self.timings.count(kind, ran, part, time.perf_counter() - t0)
         return True
 
     # ---- generate -------------------------------------------------------------------------------
@@ -250,7 +272,7 @@ class Bench:
             self._step(
                 "generate", self.prior, self.prior_key,
                 lambda p: generate("prior", p, cfg.prior_episodes_per_task, **gen, workers=cfg.workers),
-                note=f"generating the prior ({cfg.prior_episodes_per_task} episodes per task)",
+                note=f"generating the prior ({cfg.prior_episodes_per_task} episodes per task)", part="prior",
             )  # fmt: skip
         self.targets: dict[str, Path] = {}
         for spec in self.specs:
@@ -260,6 +282,7 @@ class Bench:
                 lambda p, n=spec.name: generate(
                     cfg.suite, p, cfg.target_demos, **gen, tasks=[n], progress=False
                 ),
+                part="targets",
             )  # fmt: skip
             self.targets[spec.name] = tdir
 
@@ -580,25 +603,59 @@ def _history_line(history: Path, number: int, line: str) -> dict | None:
     return rec
 
 
-def estimate(history: Path, to_run: dict[str, int], cells: int) -> dict | None:
+def estimate(
+    history: Path, to_run: dict[str, int], cells: int, parts: dict[str, int] | None = None
+) -> dict | None:
     """Seconds the steps ``to_run`` and ``cells`` cells would take, at the pace of the newest
     run in ``history`` that computed each kind (cells: its wall seconds per evaluated cell, on
-    that run's processes); None when no earlier run computed any of them."""
+    that run's processes); None when no earlier run computed any of them.
+
+    ``parts`` (e.g. ``{"generate:prior": 1, "generate:targets": 8}``) are paced by their own
+    steps where a run recorded them: generating the prior takes minutes, a target's 5 demos
+    seconds, so one pace per generate step would be wrong for either. A part no run recorded
+    (a history from before parts) falls back to its kind's pace.
+    """
     if not history.is_file():
         return None
     runs = [_history_line(history, i, line) for i, line in enumerate(history.read_text().splitlines(), 1)]
     runs = [r for r in runs if r is not None]
+
+    def pace(stage: str, count: str) -> float | None:
+        rec = next((r for r in reversed(runs) if r["ran"].get(count, 0) and stage in r["seconds"]), None)
+        return None if rec is None else rec["seconds"][stage] / rec["ran"][count]
+
+    def part_pace(name: str) -> float | None:
+        rec = next((r for r in reversed(runs) if _part(r, name)["ran"]), None)
+        return None if rec is None else _part(rec, name)["seconds"] / _part(rec, name)["ran"]
+
     seconds: dict[str, float] = {}
     for kind, n in {**to_run, "cells": cells}.items():
         if n <= 0 or kind in ("train", "eval", "copy"):  # cells are timed by their wall time
             continue
         stage, count = ("cells (wall)", "eval") if kind == "cells" else (kind, kind)
-        rec = next((r for r in reversed(runs) if r["ran"].get(count, 0) and stage in r["seconds"]), None)
-        if rec is not None:
-            seconds[kind] = round(n * rec["seconds"][stage] / rec["ran"][count], 1)
+        mine = {p: m for p, m in (parts or {}).items() if p.split(":")[0] == kind and m}
+        paced = [(m, part_pace(p)) for p, m in mine.items()]
+        rest = n - sum(m for m, _ in paced)  # steps of no part, or of a part no run recorded
+        rest += sum(m for m, p in paced if p is None)
+        total = sum(m * p for m, p in paced if p is not None)
+        if rest:
+            kind_pace = pace(stage, count)
+            if kind_pace is None:  # then no run computed a part of it either
+                continue
+            total += rest * kind_pace
+        seconds[kind] = round(total, 1)
     if not seconds:
         return None
     return {"seconds": seconds, "total": round(sum(seconds.values()), 1)}
+
+
+def _part(record: dict, name: str) -> dict:
+    """A history record's seconds and steps computed of part ``name`` (zero when it has none)."""
+    rec = record.get("parts")
+    rec = rec.get(name) if isinstance(rec, dict) else None
+    ok = isinstance(rec, dict) and isinstance(rec.get("ran"), int)
+    ok = ok and isinstance(rec.get("seconds"), int | float)
+    return rec if ok else {"seconds": 0.0, "ran": 0}
 
 
 def preview_steps(cfg: BenchConfig, out: str | Path) -> dict:

@@ -270,6 +270,9 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     more = runner.preview_steps(two, out)
     assert more["cells"] == {"total": 4, "cached": 2, "train": 2, "copy": 0, "unknown": 0, "to_run": 2}
     history = json.loads((out / runner.HISTORY).read_text())
+    # the prior was given: the one generate step is a target's, timed as that part
+    assert history["parts"].keys() == {"generate:targets"}
+    assert history["parts"]["generate:targets"]["ran"] == 1
     per_cell = history["seconds"]["cells (wall)"] / history["ran"]["eval"]
     assert more["estimate"] == {"seconds": {"cells": round(2 * per_cell, 1)}, "total": round(2 * per_cell, 1)}
 
@@ -286,3 +289,34 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     (out / runner.HISTORY).write_text(json.dumps(history) + "\n")
     ran = runner.run_steps(two, out)  # and the run does what the preview said
     assert [k for k, _ in _ran(ran) if k in ("train", "copy")] == ["train", "train"]
+
+
+def test_estimate_paces_the_prior_and_the_targets_each_by_their_own_steps(tmp_path: Path) -> None:
+    """Generating the prior takes minutes, a target's demos seconds: a run that only has targets to
+    generate is estimated at the targets' pace, not at the average generate step's. A history from
+    before parts were recorded falls back to that average."""
+    from hsr_curate.bench.runner import estimate
+
+    old = {"seconds": {"generate": 310.0}, "ran": {"generate": 3}}  # a line from before parts
+    new = {
+        "seconds": {"generate": 310.0, "cells (wall)": 40.0},
+        "ran": {"generate": 3, "eval": 4},
+        "parts": {
+            "generate:prior": {"seconds": 300.0, "ran": 1},
+            "generate:targets": {"seconds": 10.0, "ran": 2},
+        },
+    }
+    history = tmp_path / "timings-history.jsonl"
+    history.write_text(json.dumps(old) + "\n")
+    eight = {"generate:targets": 8}
+    assert estimate(history, {"generate": 8}, 0, eight) == {"seconds": {"generate": 826.7}, "total": 826.7}
+    history.write_text(json.dumps(old) + "\n" + json.dumps(new) + "\n")
+    assert estimate(history, {"generate": 8}, 2, eight) == {
+        "seconds": {"generate": 40.0, "cells": 20.0},
+        "total": 60.0,
+    }
+    both = estimate(history, {"generate": 2}, 0, {"generate:prior": 1, "generate:targets": 1})
+    assert both == {"seconds": {"generate": 305.0}, "total": 305.0}
+    # a part no run recorded is paced as its kind: the newest run's average generate step
+    other = estimate(history, {"generate": 1}, 0, {"generate:other": 1})
+    assert other == {"seconds": {"generate": 103.3}, "total": 103.3}
