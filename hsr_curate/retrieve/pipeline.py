@@ -120,7 +120,8 @@ def retrieve(
             gate = cfg.skill_gate and plan_data is not None and method.decomposes and cfg.decompose
             skills_dir = plan_skills_dir(skills, plan_data, plan_path) if gate else None
             if plan_data is not None:
-                plan_data = {**plan_data, "_path": str(plan_path), "_skills_dir": skills_dir}
+                # resolved: readers of retrieval.json (publish's card) do not share this cwd
+                plan_data = {**plan_data, "_path": str(Path(plan_path).resolve()), "_skills_dir": skills_dir}
             demos = load_demos(src_target, task)
             ctx = RetrievalContext(src_prior, src_target, demos, cfg, subtasks, plan_data)
             # cluster gives no skill to an episode without an instruction: only those that rank need one

@@ -299,3 +299,20 @@ def test_iwr_weights_reach_the_subset_and_the_sampler(synth, tmp_path):
     # methods without weights write no weights file
     retrieve(synth["prior"], synth["target"], tmp_path / "br", cfg=fast_cfg(method="br"))
     assert not (tmp_path / "br" / "d_lang" / "sample_weights.parquet").exists()
+
+
+def test_a_relative_plan_path_still_reaches_the_card_from_another_directory(synth, tmp_path, monkeypatch):
+    """``retrieve --plan PLAN.json`` as the README types it: retrieval.json records where the plan
+    is, so publish (run from anywhere) finds its subtasks' skills for the card's plan table."""
+    from hsr_curate.publish.provenance import load_provenance
+
+    work = tmp_path / "work"
+    work.mkdir()
+    step = {"instruction": "open the drawer", "skill_index": 1, "skill_name": "open"}
+    (work / "PLAN.json").write_text(json.dumps({"chosen": {"subtasks": [step]}}))
+    monkeypatch.chdir(work)
+    retrieve(synth["prior"], synth["target"], Path("out"), cfg=fast_cfg(rerank=False), plan=Path("PLAN.json"))
+    monkeypatch.chdir(tmp_path)
+    prov = load_provenance(work / "out" / "d_lang")
+    assert [(s.instruction, s.skill_index, s.skill_name) for s in prov.plan] == [tuple(step.values())]
+    assert prov.plan_source == str(work / "PLAN.json")
