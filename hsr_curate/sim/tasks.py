@@ -363,7 +363,8 @@ def get_task(suite: str, name: str) -> TaskSpec:
     for t in get_suite(suite):
         if t.name == name:
             return t
-    raise HsrError(f"--task: no task '{name}' in suite '{suite}'")
+    # no flag named: sim generate spells it --tasks, sim eval and sim show --task
+    raise HsrError(f"no task '{name}' in suite '{suite}' (list them: hsr-curate sim tasks --suite {suite})")
 
 
 def select_tasks(suite: str, names: list[str] | None) -> list[TaskSpec]:

@@ -28,6 +28,10 @@ def test_generate_cli(tmp_path: Path):
     assert res["n_episodes"] == 1 and res["retries"] == 0 and (out / "meta" / "hsr_sim.json").exists()
     r = invoke(*args, "--tasks", "stove_on_and_pot_on_stove")
     assert r.exit_code == 2 and "exists" in r.stderr
+    # an unknown task names no flag generate does not have (it spells it --tasks, eval --task)
+    r = invoke(*args[:-1], str(tmp_path / "other"), "--tasks", "no_such_task")
+    assert r.exit_code == 2 and "--task" not in r.stderr, r.stderr
+    assert "no task 'no_such_task' in suite 'targets'" in r.stderr and not (tmp_path / "other").exists()
 
 
 def test_generate_and_eval_read_their_config_sections(tmp_path: Path):
