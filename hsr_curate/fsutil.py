@@ -12,7 +12,8 @@ that a later stage could mistake for a finished one. Beyond the rename, an outpu
   and the next run into the same output removes every temp dir whose process is dead;
 - gets the permissions the umask gives (``mkdtemp``/``mkstemp`` would make it 0700/0600, which
   other users of a shared filesystem cannot read);
-- is never an input of the same run, nor a parent of one (``--overwrite`` would delete it).
+- is never an input of the same run, nor a parent of one (``--overwrite`` would delete it), nor
+  inside one (it would edit it).
 
 Interrupted writes are recorded (:func:`interrupt_note`) so the CLI can say whether the old
 output was kept.
@@ -43,11 +44,17 @@ _held_locks: dict[Path, int] = {}
 _aborted: list[tuple[Path, bool]] = []  # (output, existed before) of writes cut short by an interrupt
 _installed: list[Path] = []  # outputs this process finished (exclusive, not inside another's temp dir)
 _staging: list[Path] = []  # temp dirs being filled now (an output inside one is not finished)
+_resumable: list[Path] = []  # dirs an interrupted run leaves on purpose (a cache its rerun resumes from)
 
 
 # ---- checks ---------------------------------------------------------------------------------------
 def check_not_input(out: str | Path, inputs: Iterable[str | Path | None] = ()) -> None:
-    """Refuse an output that equals or contains one of the run's inputs (local paths only)."""
+    """Refuse an output that is, contains or is inside one of the run's inputs (local paths only).
+
+    ``--overwrite`` replaces the whole output, so one that contains an input deletes it; one inside
+    an input (``--out data/prior/meta/skills``, ``--out retrieved/d_lang``) edits it, and stages
+    never edit their inputs.
+    """
     o = Path(out).expanduser().resolve()
     for inp in inputs:
         if inp is None:
@@ -56,8 +63,8 @@ def check_not_input(out: str | Path, inputs: Iterable[str | Path | None] = ()) -
         if not p.exists():  # a Hub repo id, or an input that is checked elsewhere
             continue
         p = p.resolve()
-        if p == o or o in p.parents:
-            what = "is" if p == o else "contains"
+        what = "is" if p == o else "contains" if o in p.parents else "is inside" if p in o.parents else ""
+        if what:
             raise HsrError(f"{out}: output {what} the input {inp}; choose another --out")
 
 
@@ -302,17 +309,30 @@ def write_text_atomic(out: str | Path, text: str, overwrite: bool = True) -> Non
         tmp.write_text(text)
 
 
+def keep_resumable(path: str | Path) -> None:
+    """Record that ``path`` is a cache dir this run fills step by step and an interrupt leaves as is
+    (``bench --out``): the CLI's line then says it was kept, not "nothing written"."""
+    _resumable.append(Path(path))
+
+
 def reset_run_record() -> None:
     """Forget earlier runs' outputs (one CLI invocation = one record, also in-process)."""
     _aborted.clear()
     _installed.clear()
+    _resumable.clear()
 
 
 def interrupt_note() -> str:
     """What an interrupt did to this process's outputs, for the CLI's one line."""
     kept = [str(out) for out, existed in _aborted if existed]
-    note = f"kept the old output ({', '.join(dict.fromkeys(kept))})" if kept else "nothing written"
-    done = [str(p) for p in _installed]
-    if done:  # finished before the interrupt (a stage with several outputs)
+    parts = [f"kept the old output ({', '.join(dict.fromkeys(kept))})"] if kept else []
+    if _resumable:
+        dirs = ", ".join(dict.fromkeys(map(str, _resumable)))
+        parts.append(f"kept the resumable dir {dirs} (its finished steps: rerun the same command to resume)")
+    note = "; ".join(parts) or "nothing written"
+    # finished before the interrupt (a stage with several outputs); a resumable dir's are in it
+    res = [r.absolute() for r in _resumable]
+    done = [str(p) for p in _installed if not any(r in (p.absolute(), *p.absolute().parents) for r in res)]
+    if done:
         note += f"; already written: {', '.join(dict.fromkeys(done))}"
     return note

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import stat
 import subprocess
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from hsr_curate import fsutil
 from hsr_curate.errors import HsrError
 from hsr_curate.fsutil import atomic_dir, atomic_file, check_writable, write_text_atomic
 
@@ -118,6 +120,43 @@ def test_an_output_may_not_equal_or_contain_an_input(tmp_path):
             pass
     assert prior.is_dir()
     check_writable(tmp_path / "data" / "retrieved", overwrite=True, inputs=[prior, "user/hub-id"])
+
+
+def test_an_output_may_not_be_inside_an_input(tmp_path):
+    """``--overwrite`` of an out inside an input (``--out data/prior/meta/skills``) edits the input."""
+    prior = tmp_path / "data" / "prior"
+    (prior / "meta").mkdir(parents=True)
+    (prior / "meta" / "info.json").write_text("{}")
+    for out in (prior / "meta", prior / "meta" / "skills", prior / "meta" / "info.json"):
+        line = f"{out}: output is inside the input {prior}; choose another --out"
+        with pytest.raises(HsrError, match=f"^{re.escape(line)}$"):
+            check_writable(out, overwrite=True, inputs=[prior])
+        with (
+            pytest.raises(HsrError, match="is inside the input"),
+            atomic_dir(out, overwrite=True, inputs=[prior]),
+        ):
+            pass
+    assert sorted(p.name for p in (prior / "meta").iterdir()) == ["info.json"]
+    check_writable(tmp_path / "data" / "prior_skills", overwrite=True, inputs=[prior])  # a sibling is fine
+
+
+def test_interrupt_note_names_a_kept_resumable_dir(tmp_path):
+    """bench's OUT is a cache its rerun resumes from: an interrupt keeps it, and the line must say so."""
+    fsutil.reset_run_record()
+    try:
+        bench = tmp_path / "b"
+        fsutil.keep_resumable(bench)
+        with atomic_dir(bench / "data" / "prior") as tmp:  # a finished step inside it
+            (tmp / "x").write_text("x")
+        with atomic_dir(tmp_path / "elsewhere") as tmp:
+            (tmp / "x").write_text("x")
+        assert fsutil.interrupt_note() == (
+            f"kept the resumable dir {bench} (its finished steps: rerun the same command to resume); "
+            f"already written: {tmp_path / 'elsewhere'}"
+        )
+    finally:
+        fsutil.reset_run_record()
+    assert fsutil.interrupt_note() == "nothing written"
 
 
 def test_the_cli_holds_the_out_lock_for_the_whole_command(tmp_path):

@@ -47,7 +47,7 @@ from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveCo
 from hsr_curate.console import duration, info
 from hsr_curate.data.manifest import subset_dir
 from hsr_curate.errors import HsrError
-from hsr_curate.fsutil import write_text_atomic
+from hsr_curate.fsutil import keep_resumable, write_text_atomic
 from hsr_curate.sim.tasks import TaskSpec
 from hsr_curate.train.two_stage import training_data_key
 
@@ -674,6 +674,7 @@ def run_steps(cfg: BenchConfig, out: str | Path) -> Bench:
     t_start = time.perf_counter()
     b = Bench(cfg, out)  # checks the tasks and the base policy before anything is written
     out.mkdir(parents=True, exist_ok=True)
+    keep_resumable(out)  # a cache of steps by design: an interrupt keeps what is done, and says so
     write_text_atomic(out / "bench_config.json", cfg.model_dump_json(indent=2))
     _set_threads(cfg.threads)
     b.run()

@@ -54,6 +54,19 @@ def find_subsets(out_dir: str | Path) -> dict[str, Path]:
     return found
 
 
+def export_inputs(out_dir: str | Path) -> list[Path]:
+    """What an export's ``--out`` may not be, contain or sit inside: the retrieval's subsets and files,
+    and the prior and target datasets it names (``--out data/prior --overwrite`` would replace them).
+
+    The files rather than OUT_DIR itself, so the default ``OUT_DIR/export_manifest`` stays allowed.
+    """
+    out_dir = Path(out_dir)
+    summ = read_retrieval(out_dir)
+    roots = [d.get("root") for d in (summ.get("prior"), summ.get("target")) if isinstance(d, dict)]
+    files = [out_dir / n for n in ("retrieval.json", "manifest.parquet", "manifest.json")]
+    return [*find_subsets(out_dir).values(), *files, *(Path(r) for r in roots if isinstance(r, str) and r)]
+
+
 def train_command(root: Path, repo_id: str, policy: str = "act") -> str:
     """A ``lerobot-train`` line for a local LeRobot dataset (what lerobot 0.6.1 accepts)."""
     extra = " --policy.pretrained_backbone_weights=null" if policy == "act" else ""
@@ -97,7 +110,7 @@ def export_lerobot(out_dir: str | Path, dest: str | Path | None = None, overwrit
         raise HsrError(f"{out_dir}: no subsets to export (d_lang/, d_rerank/ missing; was it --no-copy?)")
     if dest is not None:
         dest = Path(dest)
-        with atomic_dir(dest, overwrite=overwrite, inputs=[out_dir]) as tmp:
+        with atomic_dir(dest, overwrite=overwrite, inputs=export_inputs(out_dir)) as tmp:
             for root in subsets.values():
                 shutil.copytree(root, tmp / root.name, ignore=shutil.ignore_patterns("images", ".*"))
             for name in ("retrieval.json", "manifest.parquet", "manifest.json"):
@@ -176,7 +189,7 @@ def export_manifest(
     with_weights = eps is not None and stage != "all" and weighted(rows)  # one stage: no overlaps
     if with_weights:
         info["sample_weights"] = STATIC_WEIGHTS_USAGE.format(path=dest / WEIGHTS_FILE)
-    with atomic_dir(dest, overwrite=overwrite, inputs=[out_dir]) as tmp:
+    with atomic_dir(dest, overwrite=overwrite, inputs=export_inputs(out_dir)) as tmp:
         write_manifest(tmp, rows, info)
         if with_weights:  # per frame, on the source's global index: train on the prior in place
             lengths = (rows["to_index"] - rows["from_index"]).to_numpy()

@@ -37,7 +37,7 @@ from hsr_curate.data import Source, open_dataset
 from hsr_curate.data.compat import check_retrieved
 from hsr_curate.data.manifest import subset_dir
 from hsr_curate.errors import DataError, HsrError
-from hsr_curate.fsutil import atomic_dir, check_writable, write_text_atomic
+from hsr_curate.fsutil import atomic_dir, check_writable, keep_resumable, write_text_atomic
 from hsr_curate.train.run_result import PhasePlan, RunResult, describe_stages
 
 
@@ -226,19 +226,47 @@ def work_dir_for(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
+def _checkpoint(work: Path) -> Path | None:
+    """The resumable checkpoint in ``work``, or None: a ``.partial`` without one holds no training
+    progress, so it may be replaced or removed without asking."""
+    last = work / "checkpoints" / "last"
+    return last if (last / "trainer.pt").is_file() else None
+
+
+def _checkpoint_step(last: Path) -> int | None:
+    """The step ``last`` was saved at (the bundled policy's ``policy.json``, else ``trainer.pt``),
+    None when unreadable: it only words a refusal."""
+    with contextlib.suppress(OSError, ValueError, TypeError, KeyError):
+        return int(json.loads((last / "policy.json").read_text())["step"])
+    try:
+        import torch
+
+        return int(torch.load(last / "trainer.pt", weights_only=False, map_location="cpu")["step"])
+    except Exception:  # noqa: BLE001 - a damaged checkpoint is refused all the same, without its step
+        return None
+
+
 def _prepare_work_dir(work: Path, key: str, overwrite: bool) -> None:
+    """Reuse ``work`` for the same ``key``; replace it when it holds no checkpoint (nothing to lose)
+    or with ``overwrite``; else refuse, since it holds another run's training progress."""
     keyfile = work / "run_key.json"
     if work.exists():
-        old = json.loads(keyfile.read_text()).get("key") if keyfile.is_file() else None
+        old = None
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            old = json.loads(keyfile.read_text()).get("key")
         if old == key:
             return
-        if not overwrite:
+        last = _checkpoint(work)
+        if last is not None and not overwrite:
+            step = _checkpoint_step(last)
+            at = f" at step {step}" if step is not None else ""
             raise HsrError(
-                f"{work}: an unfinished run with other config/data is here (pass --overwrite to discard it)"
+                f"{work}: holds a checkpoint{at} of a run with other config/data (rerun that run's command "
+                "to resume it, or pass --overwrite to discard it)"
             )
         shutil.rmtree(work)
     work.mkdir(parents=True)
-    keyfile.write_text(json.dumps({"key": key}))
+    write_text_atomic(keyfile, json.dumps({"key": key}))
 
 
 def train(
@@ -254,7 +282,9 @@ def train(
 
     Resumable: checkpoints go to ``<out>.partial/checkpoints/last``; re-running with the same data
     and config continues from there. ``stop_after`` ends early after that many steps (the run stays
-    in ``.partial`` and the result's ``total_steps`` says how far it got).
+    in ``.partial`` and the result's ``total_steps`` says how far it got). A run that fails or is
+    interrupted before its first checkpoint removes its ``.partial``: nothing is lost, and nothing
+    then blocks a rerun with corrected flags.
     """
     out = Path(out)
     check_writable(
@@ -275,6 +305,22 @@ def train(
         key = stable_hash(key, file_fingerprint(Path(config.pretrained)))
     work = work_dir_for(out)
     _prepare_work_dir(work, key, overwrite)
+    try:
+        result = _run(sets, plans, config, out, work, overwrite, show_progress, stop_after)
+    except BaseException as e:
+        # a run that failed before its first checkpoint leaves nothing to block the corrected rerun
+        if _checkpoint(work) is None:
+            shutil.rmtree(work, ignore_errors=True)
+        elif isinstance(e, KeyboardInterrupt):
+            keep_resumable(work)  # the CLI's line then says it was kept, not "nothing written"
+        raise
+    if result.total_steps >= sum(p.steps for p in plans):
+        write_text_atomic(out / "run.json", json.dumps(result.to_json(), indent=2, default=str))
+        shutil.rmtree(work, ignore_errors=True)
+    return result
+
+
+def _run(sets, plans, config: TrainConfig, out, work, overwrite, show_progress, stop_after) -> RunResult:
     t0 = time.perf_counter()
     with torch_threads(config.threads):
         if config.policy == "bundled":
@@ -294,9 +340,6 @@ def train(
                 f"train: unknown policy '{config.policy}' (bundled, lerobot:act, lerobot:diffusion, ...)"
             )
     result.seconds = time.perf_counter() - t0
-    if result.total_steps >= sum(p.steps for p in plans):
-        write_text_atomic(out / "run.json", json.dumps(result.to_json(), indent=2, default=str))
-        shutil.rmtree(work, ignore_errors=True)
     return result
 
 

@@ -81,6 +81,7 @@ def test_sigint_during_train_exits_130_and_writes_nothing(tiny_target, tmp_path)
     out = tmp_path / "run"
     cmd = [CLI, "train", "--target", str(tiny_target), "--mode", "bc", "--out", str(out)]
     cmd += ["--pretrain-steps", "0", "--finetune-steps", "1000000", "--batch-size", "8"]
+    cmd += ["--save-every", "1000000"]  # no checkpoint yet: nothing to keep
     p = _popen(cmd)
     _wait_for(lambda: (tmp_path / "run.partial").is_dir(), 240, p)
     time.sleep(3)  # inside the training loop
@@ -88,6 +89,7 @@ def test_sigint_during_train_exits_130_and_writes_nothing(tiny_target, tmp_path)
     assert rc == 130, err[-2000:]
     assert err.strip().splitlines()[-1] == "interrupted; nothing written"
     assert not out.exists() and _leftovers(tmp_path, "run") == []
+    assert not (tmp_path / "run.partial").exists()  # used to stay, refusing a rerun with other flags
 
 
 def test_sigint_during_sim_generate_stops_fast_and_leaves_no_temp_dir(tmp_path):

@@ -70,3 +70,33 @@ def test_export_manifest_gives_global_source_ranges(retrieval_out, tmp_path):
 def test_export_errors_are_one_line(tmp_path):
     r = invoke("export", str(tmp_path))
     assert r.exit_code == 2 and "retrieval.json" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_export_refuses_an_out_that_is_contains_or_is_inside_an_input(tmp_path):
+    """export reads the retrieval and the prior it names; ``--out data/prior --overwrite`` used to
+    replace the prior with two manifest files, ``--out OUT/d_rerank`` the subset it copies."""
+    built = retrieval_fixture.build_retrieval_out(tmp_path / "r")  # private: the old code destroyed it
+    out, prior, target = built["out"], built["prior"], built["root"] / "target"
+    target.mkdir()
+    (target / "keep.txt").write_text("target")
+    cases = [
+        (prior, "is", prior),
+        (target, "is", target),
+        (out / "d_rerank", "is", out / "d_rerank"),
+        (out / "d_lang" / "x", "is inside", out / "d_lang"),
+        (prior / "meta" / "x", "is inside", prior),
+        (out, "contains", out / "d_lang"),
+        (built["root"], "contains", out / "d_lang"),
+    ]
+    before = retrieval_fixture.snapshot(built["root"])
+    for fmt in ("lerobot", "manifest"):
+        for dest, what, inp in cases:
+            r = invoke("export", str(out), "--format", fmt, "--out", str(dest), "--overwrite")
+            assert r.exit_code == 2, (fmt, dest, r.stdout)
+            assert r.stderr == f"error: {dest}: output {what} the input {inp}; choose another --out\n"
+    assert retrieval_fixture.snapshot(built["root"]) == before
+    default = invoke(
+        "export", str(out), "--format", "manifest", "--json"
+    )  # OUT/export_manifest stays allowed
+    assert default.exit_code == 0, default.stderr
+    assert json.loads(default.stdout)["out"] == str(out / "export_manifest")

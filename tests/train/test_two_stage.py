@@ -107,12 +107,93 @@ def test_bc_needs_no_retrieval_but_cotrain_does(tiny_config, target_root, tmp_pa
 def test_changed_config_does_not_resume_silently(tiny_config, target_root, retrieved_dir, tmp_path):
     cfg = tiny_config(mode="cotrain", use_images=False)
     train(target_root, retrieved_dir, cfg, tmp_path / "r", show_progress=False, stop_after=2)
-    with pytest.raises(HsrError, match="unfinished run"):
+    with pytest.raises(HsrError, match="holds a checkpoint at step 2 of a run with other config/data") as e:
         train(
             target_root, retrieved_dir, tiny_config(mode="cotrain", use_images=False, seed=3), tmp_path / "r"
         )
+    assert "--overwrite to discard it" in str(e.value)
     r = train(target_root, retrieved_dir, cfg.model_copy(update={"seed": 3}), tmp_path / "r", overwrite=True)
     assert r.resumed_from is None and r.total_steps == 8
+
+
+def test_failed_run_leaves_no_partial_to_block_the_corrected_rerun(tiny_config, target_root, tmp_path):
+    """A run that fails on its data (here: cameras the retrieved set lacks) before any checkpoint
+    used to leave ``run.partial/run_key.json``, and the corrected rerun was refused for it."""
+    from hsr_curate.data import make_synthetic_dataset
+
+    make_synthetic_dataset(tmp_path / "ret" / "d_lang", n_episodes=2, length=10, cameras=(), seed=2)
+    out = tmp_path / "run"
+    with pytest.raises(HsrError, match="not in dataset"):
+        train(target_root, tmp_path / "ret", tiny_config(mode="cotrain"), out, show_progress=False)
+    assert not work_dir_for(out).exists() and not out.exists()
+    r = train(
+        target_root, tmp_path / "ret", tiny_config(mode="cotrain", use_images=False), out, show_progress=False
+    )
+    assert r.total_steps == 8 and (out / "run.json").is_file()
+
+
+def test_partial_without_checkpoint_is_replaced_by_another_run(tiny_config, target_root, tmp_path):
+    """A ``.partial`` with no checkpoint (a run killed before its first save) holds no progress:
+    a run with another key replaces it without --overwrite."""
+    out = tmp_path / "run"
+    work = work_dir_for(out)
+    work.mkdir()
+    (work / "run_key.json").write_text(json.dumps({"key": "another run"}))
+    r = train(target_root, None, tiny_config(mode="bc", use_images=False), out, show_progress=False)
+    assert r.total_steps == 8 and r.resumed_from is None and not work.exists()
+
+
+def _interrupt_at(monkeypatch, at_step: int) -> None:
+    """Ctrl-C inside the bundled training loop when it reaches ``at_step``."""
+    import hsr_curate.train.trainer as trainer
+
+    real_fit = trainer.fit
+
+    def fit(*args, **kw):
+        def on_step(step, total, loss):
+            if step == at_step:
+                raise KeyboardInterrupt
+
+        return real_fit(*args[:7], on_step, *args[8:], **kw)  # two_stage passes them positionally
+
+    monkeypatch.setattr(trainer, "fit", fit)
+
+
+def _bc_args(target_root, out) -> list[str]:
+    return ["train", "--target", str(target_root), "--mode", "bc", "--no-use-images", "--out", str(out),
+            "--pretrain-steps", "4", "--finetune-steps", "4", "--batch-size", "8", "--chunk", "4",
+            "--save-every", "3"]  # fmt: skip
+
+
+def test_interrupt_before_a_checkpoint_leaves_nothing(monkeypatch, target_root, tmp_path):
+    from _helpers import invoke
+
+    _interrupt_at(monkeypatch, 2)
+    out = tmp_path / "run"
+    res = invoke(*_bc_args(target_root, out))
+    assert res.exit_code == 130
+    assert res.stderr.strip().splitlines()[-1] == "interrupted; nothing written"
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_interrupt_after_a_checkpoint_says_the_run_is_kept_and_resumes(monkeypatch, target_root, tmp_path):
+    """The interrupt line used to say "nothing written" while ``run.partial`` kept a checkpoint."""
+    from _helpers import invoke
+
+    _interrupt_at(monkeypatch, 5)  # the checkpoint of step 3 is on disk
+    out = tmp_path / "run"
+    res = invoke(*_bc_args(target_root, out))
+    assert res.exit_code == 130
+    work = work_dir_for(out)
+    assert res.stderr.strip().splitlines()[-1] == (
+        f"interrupted; kept the resumable dir {work} (its finished steps: rerun the same command to resume)"
+    )
+    assert (work / "checkpoints" / "last" / "trainer.pt").is_file() and not out.exists()
+    monkeypatch.undo()
+    res = invoke(*_bc_args(target_root, out), "--json")
+    assert res.exit_code == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["resumed_from"] == 3 and doc["total_steps"] == 8 and not work.exists()
 
 
 def test_train_verb_json(tiny_config, target_root, retrieved_dir, tmp_path):
