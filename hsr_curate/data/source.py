@@ -23,6 +23,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from hsr_curate.data.mapping import FeatureMapping, load_mapping
+from hsr_curate.data.validate import check_files, check_local_root
 from hsr_curate.errors import DataError
 
 _REPO_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
@@ -297,7 +298,8 @@ def open_dataset(
 ) -> Source:
     """Open a prior or target from a local root (offline) or a Hub repo id (+ revision).
 
-    A local root is read without any network access. A repo id goes through lerobot's metadata
+    A local root is read without any network access, its metadata checked first
+    (:mod:`hsr_curate.data.validate`). A repo id goes through lerobot's metadata
     loader, which downloads the metadata (and fails clearly offline). ``instruction_keys`` and
     ``success_key`` override the mapping's (``--instruction-keys``, ``--success-key``).
     """
@@ -308,8 +310,14 @@ def open_dataset(
         root = Path(ref_s).expanduser()
         if not root.exists():
             raise DataError(f"{root}: dataset root does not exist")
-        if not (root / "meta" / "info.json").is_file():
+        info_f = root / "meta" / "info.json"
+        if not info_f.is_file():
             raise DataError(f"{root}: not a LeRobot dataset (meta/info.json missing)")
+        try:
+            info = json.loads(info_f.read_text())
+        except (OSError, ValueError) as e:
+            raise DataError(f"{info_f}: not valid JSON ({e.__class__.__name__}: {e})") from e
+        check_local_root(root, info)
         rid = repo_id or f"local/{root.resolve().name}"
         try:
             meta = LeRobotDatasetMetadata(rid, root=root, revision=revision)
@@ -326,6 +334,7 @@ def open_dataset(
                 f"(revision {revision or 'main'}): {e.__class__.__name__}: {e}"
             ) from e
         root = Path(meta.root)
+    check_files(root, meta)
     m = load_mapping(mapping, meta.features).with_overrides(instruction_keys, success_key)
     src = Source(root=root, repo_id=rid, revision=revision, meta=meta, mapping=m)
     return src
