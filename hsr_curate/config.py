@@ -9,13 +9,14 @@ overrides the file).
 
 from __future__ import annotations
 
+import typing
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from hsr_curate.errors import ConfigError
+from hsr_curate.errors import ConfigError, HsrError
 
 # ---- The paper's settings (HSR, §IV–V). Change them here and nowhere else. -----------------------
 PAPER_K = 10  # number of skills
@@ -102,7 +103,9 @@ class EngineConfig(StageConfig):
 
 class ClusterConfig(StageConfig):
     section: str = Field(default="cluster", exclude=True, repr=False)
-    k: int | Literal["auto"] = Field(default=PAPER_K, description="Number of skills, or 'auto' (silhouette).")
+    k: Annotated[int, Field(ge=1)] | Literal["auto"] = Field(
+        default=PAPER_K, description="Number of skills, or 'auto' (silhouette)."
+    )
     k_range: tuple[int, int] = Field(default=(4, 20), description="K tried by --k auto: MIN,MAX.")
     seed: int = Field(default=DEFAULT_SEED, description="K-means seed.")
     restarts: int = Field(default=10, ge=1, description="K-means restarts (the best inertia wins).")
@@ -654,13 +657,27 @@ def _check_top_level(data: dict[str, Any], path: Path) -> None:
             )
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+def load_yaml_file(path: Path, error: type[HsrError] = ConfigError, what: str = "file") -> Any:
+    """Parse a YAML (or JSON) file; every YAML file a user passes (``--config``, ``--mapping``, a
+    human plan) goes through here, so a syntax error is one line naming the file, line and column
+    rather than PyYAML's multi-line report that names ``<unicode string>``."""
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        text = Path(path).read_text()
     except FileNotFoundError as e:
-        raise ConfigError(f"{path}: config file not found") from e
+        raise error(f"{path}: {what} not found") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise error(f"{path}: cannot read {what} ({e.__class__.__name__}: {e})") from e
+    try:
+        return yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML ({e.__class__.__name__})") from e
+        mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+        problem = getattr(e, "problem", None) or getattr(e, "context", None) or e.__class__.__name__
+        at = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        raise error(f"{path}: not valid YAML ({at}{problem})") from e
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    data = load_yaml_file(path, what="config file") or {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a mapping")
     return data
@@ -683,13 +700,13 @@ def resolve[C: StageConfig](
     the user typed (default: ``--`` + the key, dashed).
     """
     values: dict[str, Any] = dict(preset or {})
-    where = "flags"
+    where, prefix = "flags", ""
     if config_file is not None:
         data = _read_yaml(Path(config_file))
         _check_top_level(data, Path(config_file))
         section = cls.model_fields["section"].default
         if section and isinstance(data.get(section), dict):
-            data = data[section]
+            data, prefix = data[section], section + "."
         else:
             known = set(cls.model_fields) - {"section"}
             data = {k: v for k, v in data.items() if k in known}
@@ -708,14 +725,75 @@ def resolve[C: StageConfig](
     try:
         return cls(**values)
     except ValidationError as e:
-        err = e.errors()[0]
-        field = ".".join(str(p) for p in err["loc"])
+        errs = e.errors()
+        err = errs[0]
         if err["type"] == "extra_forbidden":
-            raise ConfigError(f"{where}: unknown key '{field}' for {cls.__name__}") from e
+            key = ".".join(str(p) for p in err["loc"])
+            raise ConfigError(f"{where}: unknown key '{key}' for {cls.__name__}") from e
+        field = _field_path(cls, err["loc"])
+        same = [x for x in errs if _field_path(cls, x["loc"]) == field]  # a union: one error per member
+        got = f" (got {err['input']!r})" if "input" in err and not isinstance(err["input"], dict) else ""
         flag = next(
             (k for k, v in overrides.items() if v is not None and k in (field, str(err["loc"][0]))), None
         )
         if flag is not None:  # the value came from a flag: name the flag
             where = (flag_names or {}).get(flag) or "--" + flag.replace("_", "-").replace(".", "-")
-            raise ConfigError(f"{where}: invalid value {err.get('input')!r}: {err['msg']}") from e
-        raise ConfigError(f"{where}: invalid value for '{field}': {err['msg']}") from e
+            raise ConfigError(f"{where}: {_problem(same)}{got}") from e
+        name = prefix + field if field else prefix.rstrip(".") or cls.__name__
+        raise ConfigError(f"{where}: {name}: {_problem(same)}{got}") from e
+
+
+def _field_path(cls: type[BaseModel], loc: tuple) -> str:
+    """``engine.workers`` / ``k_range[1]`` from a pydantic error location, without the union member
+    tags pydantic puts in it (``('k', 'constrained-int')`` is field ``k``, not ``k.constrained-int``)."""
+    out, model = "", cls
+    for item in loc:
+        if isinstance(item, int):
+            out += f"[{item}]"
+        elif model is not None and item in model.model_fields:
+            out += ("." if out else "") + item
+            ann = model.model_fields[item].annotation
+            args = [a for a in (typing.get_args(ann) or (ann,)) if isinstance(a, type)]
+            model = next((a for a in args if issubclass(a, BaseModel)), None)
+        # else: a union member tag or a mapping key below a plain field: not part of the field name
+    return out
+
+
+#: pydantic error type -> what the value must be, for the one config line
+_MUST = {
+    "int_parsing": "an integer",
+    "int_type": "an integer",
+    "int_from_float": "an integer",
+    "float_parsing": "a number",
+    "float_type": "a number",
+    "bool_parsing": "true or false",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "list_type": "a list",
+    "tuple_type": "a list",
+    "dict_type": "a mapping",
+    "path_type": "a path",
+}
+_BOUNDS = {"greater_than_equal": "at least {ge}", "greater_than": "greater than {gt}",
+           "less_than_equal": "at most {le}", "less_than": "less than {lt}"}  # fmt: skip
+
+
+def _problem(errs: list[dict]) -> str:
+    """'must be at least 1' / "must be an integer or 'auto'" from a field's pydantic errors.
+
+    A bound error means the value had the right type (in a union, the member it matched), so it
+    alone is reported; otherwise each member's expected type is listed."""
+    for x in errs:
+        if x["type"] in _BOUNDS:
+            return "must be " + _BOUNDS[x["type"]].format(**(x.get("ctx") or {}))
+    wants = []
+    for x in errs:
+        if x["type"] == "literal_error":
+            want = str((x.get("ctx") or {}).get("expected", ""))
+        else:
+            want = _MUST.get(x["type"])
+        if not want:  # anything else: pydantic's own words
+            return str(x["msg"]).removeprefix("Value error, ")
+        if want not in wants:
+            wants.append(want)
+    return "must be " + " or ".join(wants)

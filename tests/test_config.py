@@ -112,3 +112,51 @@ def test_each_default_lives_once():
     # the bench's score steps: None means the score stage's own default for the policy's inputs
     assert C.BenchConfig().score_steps is None
     assert C.ScoreConfig(obs="lowdim").steps == C.LOWDIM_SCORE_DEFAULTS["steps"]
+
+
+def test_yaml_syntax_error_is_one_line_with_line_and_column(tmp_path: Path):
+    f = tmp_path / "broken.yaml"
+    f.write_text("cluster:\n  k: [1, 2\n")
+    with pytest.raises(ConfigError) as e:
+        C.resolve(C.ClusterConfig, f)
+    msg = str(e.value)
+    assert msg.startswith(f"{f}: not valid YAML (line 3, column 1: ") and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        ("cluster: {k: -1}\n", "cluster.k: must be at least 1 (got -1)"),
+        ("cluster: {k: abc}\n", "cluster.k: must be an integer or 'auto' (got 'abc')"),
+        ("k: 0\n", "k: must be at least 1 (got 0)"),  # a flat file: no section to name
+        ("cluster: {engine: {workers: 0}}\n", "cluster.engine.workers: must be at least 1 (got 0)"),
+        ("cluster: {k_range: [4, x]}\n", "cluster.k_range[1]: must be an integer (got 'x')"),
+        ("cluster: {features: words}\n", "cluster.features: must be 'skill' or 'plain' (got 'words')"),
+    ],
+)
+def test_a_bad_yaml_value_names_file_section_and_field(tmp_path: Path, text: str, line: str):
+    f = tmp_path / "neg.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        C.resolve(C.ClusterConfig, f)
+    assert str(e.value) == f"{f}: {line}"
+
+
+def test_a_bad_flag_value_still_names_the_flag(tmp_path: Path):
+    f = tmp_path / "ok.yaml"
+    f.write_text("cluster: {k: 5}\n")
+    with pytest.raises(ConfigError) as e:
+        C.resolve(C.ClusterConfig, f, k=-1)
+    assert str(e.value) == "--k: must be at least 1 (got -1)"
+    with pytest.raises(ConfigError) as e:
+        C.resolve(C.ClusterConfig, None, flag_names={"engine.workers": "--workers"}, **{"engine.workers": 0})
+    assert str(e.value) == "--workers: must be at least 1 (got 0)"
+
+
+def test_cluster_cli_names_the_config_file_before_reading_the_prior(tmp_path: Path):
+    from _helpers import invoke
+
+    f = tmp_path / "neg.yaml"
+    f.write_text("cluster: {k: -1}\n")
+    r = invoke("cluster", str(tmp_path / "no-prior"), "--out", str(tmp_path / "s"), "--config", str(f))
+    assert r.exit_code == 2 and r.stderr.strip() == f"error: {f}: cluster.k: must be at least 1 (got -1)"

@@ -315,9 +315,10 @@ def preview_lines(preview: dict, history: Path) -> list[str]:
     if cells["copy"]:
         lines[0] += f", {cells['copy']} to copy from a twin with the same training data"
     if cells["unknown"]:
+        lines[0] += f", {cells['unknown']} waiting for a retrieval"
         lines.append(
-            f"{cells['unknown']} cell(s) read a retrieval this run has still to make: they are counted "
-            "as to train (fewer train if some turn out to be twins)"
+            f"{cells['unknown']} cell(s) read a retrieval this run has still to make: the table counts "
+            "them as to run (fewer train if some turn out to be twins)"
         )
     to_run = {k for k, n in preview["steps"]["to_run"].items() if n}
     if cells["to_run"]:
@@ -336,14 +337,43 @@ def preview_lines(preview: dict, history: Path) -> list[str]:
     return lines
 
 
-def compare_with_record(df: pd.DataFrame, record_csv: Path) -> dict:
-    """This run's cells next to the same (method, task, seed) cells of a results.csv on record.
+#: the columns of a results.csv that ``--compare`` reads
+RECORD_COLUMNS = ("method", "task", "seed", "success_rate")
+
+
+def read_record(record_csv: Path) -> pd.DataFrame:
+    """A results.csv on record, checked (a file, a CSV, :data:`RECORD_COLUMNS`, numeric success
+    rates): ``bench --compare`` calls it before any step runs, so a wrong file costs nothing."""
+    from hsr_curate.errors import DataError
+
+    f = Path(record_csv)
+    if not f.is_file():
+        raise DataError(f"{f}: --compare file not found")
+    try:
+        rec = pd.read_csv(f)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as e:
+        problem = " ".join(str(e).split()) or e.__class__.__name__
+        raise DataError(f"{f}: not a readable CSV ({problem})") from e
+    missing = [c for c in RECORD_COLUMNS if c not in rec.columns]
+    if missing:
+        raise DataError(
+            f"{f}: column(s) {', '.join(missing)} missing (a results.csv from `hsr-curate bench` has "
+            f"{', '.join(RECORD_COLUMNS)})"
+        )
+    if not pd.api.types.is_numeric_dtype(rec["success_rate"]):
+        raise DataError(f"{f}: column 'success_rate' must be numeric")
+    return rec
+
+
+def compare_with_record(df: pd.DataFrame, record_csv: Path, rec: pd.DataFrame | None = None) -> dict:
+    """This run's cells next to the same (method, task, seed) cells of a results.csv on record
+    (``rec``: the record already read by :func:`read_record`; read here when None).
 
     The demo is a slice of the paper-cpu protocol with the same data and settings, so its cells
     should equal the recorded ones exactly; the record's averages over all its targets and seeds
     say where the slice sits in the whole run.
     """
-    rec = pd.read_csv(record_csv)
+    rec = read_record(record_csv) if rec is None else rec
     keys = ["method", "task", "seed"]
     both = df[keys + ["success_rate"]].merge(rec[keys + ["success_rate"]], on=keys, suffixes=("", "_record"))
     same = int((np.isclose(both["success_rate"], both["success_rate_record"])).sum())

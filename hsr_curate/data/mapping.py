@@ -22,8 +22,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from hsr_curate.config import load_yaml_file
 from hsr_curate.errors import ConfigError, DataError
 
 INSTRUCTION_TASK = "task"  # the LeRobot per-frame task string
@@ -213,7 +213,7 @@ def load_mapping(
         return FeatureMapping(spec, dict(PRESETS[spec]))
     p = Path(spec)
     if p.suffix in (".yaml", ".yml", ".json") and p.exists():
-        data = yaml.safe_load(p.read_text())
+        data = load_yaml_file(p, what="feature mapping")
         if not isinstance(data, dict):
             raise ConfigError(f"{p}: a feature mapping must be a mapping of canonical name -> key")
         return FeatureMapping(p.stem, data, frozenset(k for k in data if k in SOFT))

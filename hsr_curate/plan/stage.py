@@ -67,15 +67,12 @@ def make_planner(cfg: PlanConfig, skillset=None) -> Planner:
 
 def read_human_plan(path: str | Path) -> list[str]:
     """A JSON or YAML list of subtask strings (or any shape :func:`parse_plans` accepts)."""
-    import yaml
+    from hsr_curate.config import load_yaml_file
 
     p = Path(path)
     if not p.is_file():
         raise DataError(f"{p}: human plan file not found")
-    try:
-        obj = yaml.safe_load(p.read_text())  # YAML is a superset of JSON
-    except yaml.YAMLError as e:
-        raise DataError(f"{p}: not valid JSON/YAML ({e.__class__.__name__})") from e
+    obj = load_yaml_file(p, DataError, "human plan file")  # YAML is a superset of JSON
     plans, rejected = parse_plans(obj)
     if not plans:
         raise DataError(f"{p}: no subtasks found ({rejected[0]['reason'] if rejected else 'empty'})")

@@ -130,11 +130,53 @@ def find_runs(paths: list[Path]) -> list[Run]:
                 raise HsrError(f"{p}: no retrieval.json (not a retrieve output)")
         for d in dirs:
             summ = read_json(d / "retrieval.json")
-            for k in ("method", "prior", "target", "stages"):
-                if k not in summ:
-                    raise DataError(f"{d / 'retrieval.json'}: field '{k}' missing")
+            check_retrieval(summ, d / "retrieval.json")
             runs.append(Run(d, summ))
     return runs
+
+
+_TYPES = {"string": str, "object": dict, "list": list, "integer": int, "number": (int, float)}
+
+
+def _field(summ: dict, dotted: str, kind: str, f: Path, required: bool = False) -> object:
+    """``summ``'s value at ``dotted`` if it is ``kind`` (or absent/null, unless ``required``)."""
+    obj: object = summ
+    for part in dotted.split("."):
+        obj = obj.get(part) if isinstance(obj, dict) else None
+    if obj is None:
+        if required:
+            raise DataError(f"{f}: field '{dotted}' missing")
+        return None
+    if isinstance(obj, bool) or not isinstance(obj, _TYPES[kind]):
+        raise DataError(f"{f}: field '{dotted}' must be a {kind} (got {obj!r:.60})")
+    return obj
+
+
+def check_retrieval(summ: dict, f: Path) -> None:
+    """The fields of ``retrieval.json`` the report reads, checked where the file is read, so a
+    hand-edited or truncated one is one line naming the file and field, not a ``TypeError`` later."""
+    _field(summ, "method", "string", f, required=True)
+    for part in ("prior", "target"):
+        _field(summ, part, "object", f, required=True)
+        _field(summ, f"{part}.root", "string", f)
+    _field(summ, "prior.frames", "integer", f)
+    _field(summ, "target.task", "string", f)
+    for i, e in enumerate(_field(summ, "target.episodes", "list", f) or []):
+        if isinstance(e, bool) or not isinstance(e, int):
+            raise DataError(f"{f}: field 'target.episodes[{i}]' must be an integer (got {e!r:.60})")
+    for name, st in _field(summ, "stages", "object", f, required=True).items():
+        if not isinstance(st, dict):
+            raise DataError(f"{f}: field 'stages.{name}' must be an object (got {st!r:.60})")
+        for key, kind in (("frames", "integer"), ("episodes", "integer"), ("prior_fraction", "number")):
+            _field(summ, f"stages.{name}.{key}", kind, f)
+    _field(summ, "plan", "object", f)
+    _field(summ, "plan.path", "string", f)
+    _field(summ, "final_stage", "string", f)
+    for i, q in enumerate(_field(summ, "queries", "list", f) or []):
+        if not isinstance(q, str):
+            raise DataError(f"{f}: field 'queries[{i}]' must be a string (got {q!r:.60})")
+    for key in ("method_stats", "parameters"):
+        _field(summ, key, "object", f)
 
 
 def labels(runs: list[Run]) -> list[str]:

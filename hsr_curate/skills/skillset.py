@@ -39,6 +39,64 @@ def prior_fingerprint(episodes) -> str:
     return stable_hash("prior-episodes-v1", [[int(e), [str(t) for t in ts], int(n)] for e, ts, n in rows])
 
 
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _text_list(v: object) -> bool:
+    return isinstance(v, list) and all(isinstance(t, str) for t in v)
+
+
+def check_skills_data(data: object, f: str | Path = SKILLS_FILE) -> None:
+    """Refuse a malformed ``skills.json`` with one line naming ``f``, the skill and the field.
+
+    Every reader goes through :meth:`SkillSet.load`, so a hand-edited file fails here, before any
+    planning or retrieval, instead of as a ``KeyError`` deep inside, or (a bad ``confidence``) as
+    a plan silently ranked with C = 1.
+    """
+    if not isinstance(data, dict):
+        raise DataError(f"{f}: expected a JSON object")
+    if data.get("schema_version") != SCHEMA_VERSION:
+        raise DataError(f"{f}: schema_version {data.get('schema_version')!r} (expected {SCHEMA_VERSION})")
+    skills = data.get("skills")
+    if not isinstance(skills, list) or not skills:
+        raise DataError(f"{f}: field 'skills' missing or empty")
+    for i, s in enumerate(skills):
+        where = f"{f}: skill {i}"
+        if not isinstance(s, dict):
+            raise DataError(f"{where}: expected an object, got {type(s).__name__}")
+        if "name" not in s:
+            raise DataError(f"{where}: field 'name' missing")
+        if not isinstance(s["name"], str) or not s["name"].strip():
+            raise DataError(f"{where}: field 'name' must be a non-empty string (got {s['name']!r})")
+        if "skill_index" not in s:
+            raise DataError(f"{where}: field 'skill_index' missing")
+        v = s["skill_index"]
+        if isinstance(v, bool) or not isinstance(v, int) or v != i:
+            raise DataError(f"{where}: field 'skill_index' must be its position in 'skills', {i} (got {v!r})")
+        for key in ("instructions", "examples"):
+            if s.get(key) is not None and not _text_list(s[key]):
+                raise DataError(f"{where}: field '{key}' must be a list of strings")
+        _check_confidence(s.get("confidence"), where)
+
+
+def _check_confidence(c: object, where: str) -> None:
+    """``confidence`` is null (unscored) or ``score``'s object whose ``C`` is a number in (0, 1]."""
+    if c is None:
+        return
+    if not isinstance(c, dict):
+        raise DataError(
+            f"{where}: field 'confidence' must be null or an object with 'C', a number in (0, 1] (got {c!r})"
+        )
+    if "C" not in c:
+        raise DataError(
+            f"{where}: field 'confidence.C' missing (a number in (0, 1], from `hsr-curate score`)"
+        )
+    value = c["C"]
+    if not _is_number(value) or not 0 < value <= 1:
+        raise DataError(f"{where}: field 'confidence.C' must be a number in (0, 1] (got {value!r})")
+
+
 class SkillSet:
     """A discovered skill set; ``data`` is the parsed ``skills.json``."""
 
@@ -64,8 +122,7 @@ class SkillSet:
             data = json.loads(f.read_text())
         except json.JSONDecodeError as e:
             raise DataError(f"{f}: not valid JSON ({e.msg} at line {e.lineno})") from e
-        if not isinstance(data.get("skills"), list) or not data["skills"]:
-            raise DataError(f"{f}: field 'skills' missing or empty")
+        check_skills_data(data, f)
         c = root / CENTROIDS_FILE
         cent = np.load(c) if c.is_file() else None
         if cent is not None and len(cent) != len(data["skills"]):

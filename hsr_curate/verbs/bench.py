@@ -8,7 +8,6 @@ from typing import Annotated
 import typer
 
 from hsr_curate.config import BenchConfig
-from hsr_curate.errors import HsrError
 from hsr_curate.verbs._config_options import config_options
 
 
@@ -31,7 +30,8 @@ def bench(
     preset: Annotated[
         str | None,
         typer.Option(
-            help="Sizes: 'paper-cpu' (the full protocol on object state, ~2 h on 2 cores), 'demo', 'full'."
+            help="Sizes: 'paper-cpu' (the full protocol on object state, ~2 h on 2 cores), 'demo' (make "
+            "demo's slice of it), 'tiny' (one target, a minute), 'full' (the image policy, the GPU path)."
         ),
     ] = None,
     compare: Annotated[
@@ -64,19 +64,18 @@ def bench(
     """
     from rich.markdown import Markdown
 
-    from hsr_curate.bench.report import compare_with_record, timings_table
+    from hsr_curate.bench.report import compare_with_record, read_record, timings_table
     from hsr_curate.bench.runner import HISTORY, run_steps
     from hsr_curate.console import out as console
     from hsr_curate.console import print_json
 
-    if compare is not None and not compare.is_file():
-        raise HsrError(f"{compare}: --compare file not found")
+    record = read_record(compare) if compare is not None else None  # before hours of steps
     if dry_run:
         _print_preview(cfg, out, json_)
         return
     b = run_steps(cfg, out)
     df, timings = b.results, b.timings_record
-    comparison = compare_with_record(df, compare) if compare is not None else None
+    comparison = compare_with_record(df, compare, record) if compare is not None else None
     if json_:
         print_json({"out": str(out), "results": df.to_dict(orient="records"), "timings": timings["seconds"],
                     "steps": {"ran": timings["ran"], "cached": timings["cached"]},

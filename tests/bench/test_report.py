@@ -127,3 +127,52 @@ def test_rows_that_trained_on_the_same_data_are_named() -> None:
     assert "same frames in every cell" in md and "HSR = HSR, human plan" in md
     assert "LLM-only" not in md.split("same frames in every cell")[1].split("\n")[0]
     assert "same frames" not in results_markdown(df.drop(columns="training_data"))
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("a,b\n1,2\n", "column(s) method, task, seed, success_rate missing"),
+        ("method,task,seed\nhsr,t,0\n", "column(s) success_rate missing"),
+        ("method,task,seed,success_rate\nhsr,t,0,high\n", "column 'success_rate' must be numeric"),
+        ("", "not a readable CSV"),
+    ],
+)
+def test_compare_file_is_checked_before_any_step_runs(tmp_path: Path, monkeypatch, text, needle):
+    from _helpers import invoke
+
+    import hsr_curate.bench.runner as runner
+
+    ran = []
+    monkeypatch.setattr(runner, "run_steps", lambda cfg, out: ran.append(out))
+    bad = tmp_path / "bad.csv"
+    bad.write_text(text)
+    r = invoke("bench", "--preset", "tiny", "--out", str(tmp_path / "b"), "--compare", str(bad))
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 1 and not ran, r.stderr
+    assert lines[0].startswith(f"error: {bad}: ") and needle in lines[0], lines[0]
+
+
+def test_read_record_reads_a_results_csv(tmp_path: Path):
+    from hsr_curate.bench.report import read_record
+    from hsr_curate.errors import DataError
+
+    f = tmp_path / "results.csv"
+    f.write_text("method,task,seed,success_rate,progress\nhsr,t,0,0.5,0.7\n")
+    assert list(read_record(f)["success_rate"]) == [0.5]
+    with pytest.raises(DataError, match="--compare file not found"):
+        read_record(tmp_path / "nope.csv")
+
+
+def test_dry_run_lines_account_for_every_cell(tmp_path):
+    """The first line's counts add up to the cells in all: those waiting for a retrieval this run
+    still has to make are named there, not only on a later line."""
+    from hsr_curate.bench.report import preview_lines
+
+    cells = {"total": 4, "cached": 1, "train": 1, "copy": 1, "unknown": 1, "to_run": 2}
+    lines = preview_lines({"cells": cells, "estimate": None, "steps": {"to_run": {}}}, tmp_path / "h.jsonl")
+    assert lines[0] == (
+        "cells: 4 in all, 1 cached, 1 to train, 1 to copy from a twin with the same training data, "
+        "1 waiting for a retrieval"
+    )
+    assert "no estimate for cells" in lines[-1]

@@ -218,3 +218,11 @@ def test_train_flags_reach_the_config(monkeypatch, tmp_path):
     assert (cfg.lr, cfg.augment, cfg.lerobot_overrides, cfg.threads) == (0.01, False, {"n_heads": 4}, 3)
     assert cfg.batch_size == C.LOWDIM_TRAIN_DEFAULTS["batch_size"]  # an unset flag keeps obs's default
     assert typing.get_type_hints(train.train)["json_"] is not None
+
+
+def test_bench_help_names_every_preset():
+    from hsr_curate.cli import app
+    from hsr_curate.config import BENCH_PRESETS
+
+    helptext = CliRunner().invoke(app, ["bench", "--help"], terminal_width=400).stdout
+    assert all(f"'{name}'" in helptext for name in BENCH_PRESETS), helptext

@@ -51,6 +51,22 @@ def test_split_keys():
         split_keys(" , ")
 
 
+def test_a_mapping_file_with_bad_yaml_is_one_line_naming_file_line_and_column(tmp_path):
+    f = tmp_path / "map2.yaml"
+    f.write_text("state: [observation.state\naction: action\n")  # unclosed flow sequence
+    with pytest.raises(ConfigError) as e:
+        load_mapping(str(f))
+    msg = str(e.value)
+    assert msg.startswith(f"{f}: not valid YAML (line ") and "column" in msg and "\n" not in msg, msg
+    assert load_mapping(str(_ok_mapping(tmp_path))).get("state") == ["observation.state"]
+
+
+def _ok_mapping(tmp_path):
+    f = tmp_path / "ok.yaml"
+    f.write_text("state: observation.state\naction: action\n")
+    return f
+
+
 def test_labels_of_a_libero_layout_dataset(img_root):
     src = open_dataset(img_root)
     lab = src.labels

@@ -103,3 +103,33 @@ def test_bad_requests(capsys, tmp_path, skills_dir):
         with pytest.raises(SystemExit) as e:
             main(["plan", *args])
         assert e.value.code == 2 and msg in capsys.readouterr().err
+
+
+def _edited_skills(tmp_path, skills_dir, edit):
+    d = tmp_path / "edited"
+    d.mkdir()
+    data = json.loads((skills_dir / "skills.json").read_text())
+    edit(data["skills"])
+    (d / "skills.json").write_text(json.dumps(data))
+    return d
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (lambda sk: sk[3].pop("name"), "skill 3: field 'name' missing"),
+        # a confidence that is not score's object used to pass as "unscored" (C = 1), exit 0
+        (lambda sk: sk[2].update(confidence="high"), "skill 2: field 'confidence'"),
+    ],
+)
+def test_plan_refuses_a_bad_skills_json_in_one_line(tmp_path, skills_dir, edit, needle):
+    from _helpers import invoke
+
+    d = _edited_skills(tmp_path, skills_dir, edit)
+    r = invoke(
+        "plan", "put the white mug in the microwave", "--skills", str(d), "--out", str(tmp_path / "P.json")
+    )
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 1, r.stderr
+    assert lines[0].startswith(f"error: {d / 'skills.json'}: ") and needle in lines[0], lines[0]
+    assert "KeyError" not in r.stderr and not (tmp_path / "P.json").exists()

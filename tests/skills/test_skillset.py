@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -86,3 +87,51 @@ def test_load_errors(tmp_path):
     (tmp_path / "skills.json").write_text('{"schema_version": 2, "skills": [{}]}')
     with pytest.raises(DataError, match="schema_version"):
         SkillSet.load(tmp_path)
+
+
+GOLDEN_SKILLS = Path(__file__).parents[1] / "golden" / "data" / "skills.json"
+
+
+def _broken(tmp_path, edit) -> Path:
+    """A copy of the golden skills.json with ``edit(data)`` applied."""
+    data = json.loads(GOLDEN_SKILLS.read_text())
+    edit(data)
+    d = tmp_path / "skills"
+    d.mkdir()
+    (d / "skills.json").write_text(json.dumps(data))
+    return d
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (lambda d: d["skills"][3].pop("name"), "skill 3: field 'name' missing"),
+        (lambda d: d["skills"][1].update(name=""), "skill 1: field 'name' must be a non-empty string"),
+        (lambda d: d["skills"][0].pop("skill_index"), "skill 0: field 'skill_index' missing"),
+        (lambda d: d["skills"][2].update(skill_index=5), "skill 2: field 'skill_index' must be its position"),
+        (lambda d: d["skills"][0].update(instructions="a b"), "skill 0: field 'instructions' must be a list"),
+        (lambda d: d["skills"][2].update(confidence="high"), "skill 2: field 'confidence' must be null or"),
+        (
+            lambda d: d["skills"][1].update(confidence={"C": 0}),
+            "skill 1: field 'confidence.C' must be a number",
+        ),
+        (
+            lambda d: d["skills"][1].update(confidence={"C": "x"}),
+            "skill 1: field 'confidence.C' must be a number",
+        ),
+        (lambda d: d["skills"][4].update(confidence={}), "skill 4: field 'confidence.C' missing"),
+        (lambda d: d["skills"].__setitem__(0, "x"), "skill 0: expected an object"),
+    ],
+)
+def test_load_names_file_skill_and_field_of_a_bad_skills_json(tmp_path, edit, needle):
+    d = _broken(tmp_path, edit)
+    with pytest.raises(DataError) as e:
+        SkillSet.load(d)
+    assert str(e.value).startswith(f"{d / 'skills.json'}: ") and needle in str(e.value)
+
+
+def test_load_accepts_the_golden_and_a_scored_skills_json(tmp_path):
+    assert SkillSet.load(GOLDEN_SKILLS.parent).k == 8
+    conf = {"L_val": 0.1, "H": 5.0, "L_norm": 0.0, "H_norm": 0.0, "C": 1.0, "n_val": 1}
+    ss = SkillSet.load(_broken(tmp_path, lambda d: [s.update(confidence=conf) for s in d["skills"]]))
+    assert ss.scored and ss.confidence(0) == 1.0
