@@ -94,8 +94,10 @@ def summary(ctx: RetrievalContext, method, sel: Selection, rows: pd.DataFrame, p
         "method": method.name,
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "version": __version__,
+        # roots resolved, like the plan's path: train (a --no-copy retrieval), export and report
+        # read them from wherever they run, not from retrieve's working directory
         "prior": {
-            "root": str(ctx.prior.root),
+            "root": _abs(ctx.prior.root),
             "repo_id": ctx.prior.repo_id,
             "revision": ctx.prior.revision,
             "episodes": ctx.prior.num_episodes,
@@ -105,7 +107,7 @@ def summary(ctx: RetrievalContext, method, sel: Selection, rows: pd.DataFrame, p
         },
         "candidates": ctx.pool.counts,
         "target": {
-            "root": str(ctx.target.root),
+            "root": _abs(ctx.target.root),
             "repo_id": ctx.target.repo_id,
             "task": ctx.demos.task,
             "episodes": ctx.demos.episodes,

@@ -316,3 +316,19 @@ def test_a_relative_plan_path_still_reaches_the_card_from_another_directory(synt
     prov = load_provenance(work / "out" / "d_lang")
     assert [(s.instruction, s.skill_index, s.skill_name) for s in prov.plan] == [tuple(step.values())]
     assert prov.plan_source == str(work / "PLAN.json")
+
+
+def test_a_no_copy_retrieval_from_relative_roots_is_read_from_another_directory(synth, tmp_path, monkeypatch):
+    """``retrieve data/prior data/target --no-copy`` records where the datasets are, so ``train
+    --retrieved`` (and export, report) run from another directory open the same prior."""
+    from hsr_curate.train.two_stage import open_inputs
+
+    monkeypatch.chdir(synth["root"])
+    out = tmp_path / "nc"
+    retrieve(Path("prior"), Path("target"), out, cfg=fast_cfg(method="language", no_copy=True, rerank=False))
+    summary = json.loads((out / "retrieval.json").read_text())
+    assert summary["prior"]["root"] == str(synth["prior"].resolve())
+    assert summary["target"]["root"] == str(synth["target"].resolve())
+    monkeypatch.chdir(tmp_path)
+    sets = open_inputs(synth["target"], out, "two-stage")
+    assert sets["d_lang"].src.root.resolve() == synth["prior"].resolve()
