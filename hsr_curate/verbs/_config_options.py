@@ -15,6 +15,7 @@ choices in the help (pydantic checks the value, so a bad one is the usual one co
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import types
@@ -60,6 +61,7 @@ class ConfigFlag:
     help: str
     convert: Callable[[Any], Any] | None = None  # str -> value (lists, unions, mappings)
     negative: str | None = None  # a bool's "off" flag
+    aliases: tuple[str, ...] = ()  # other spellings that set it (encode: --epochs and --vae-epochs)
 
 
 def _strip_none(tp: Any) -> Any:
@@ -142,9 +144,14 @@ def _flag_for(key: str, field: Any, flag: str) -> ConfigFlag:
 
 
 def config_flags(
-    cls: type[StageConfig], flags: dict[str, str] | None = None, exclude: dict[str, str] | None = None
+    cls: type[StageConfig],
+    flags: dict[str, str | tuple[str, ...]] | None = None,
+    exclude: dict[str, str] | None = None,
 ) -> list[ConfigFlag]:
-    """Every leaf field of ``cls`` as a flag, nested models flattened, minus ``exclude`` (key → why)."""
+    """Every leaf field of ``cls`` as a flag, nested models flattened, minus ``exclude`` (key → why).
+
+    A ``flags`` value may be a tuple: its first name is the flag (help, error lines), the others
+    aliases, so a verb's own spelling and the field's can both work."""
     flags, exclude = flags or {}, exclude or {}
     out: list[ConfigFlag] = []
     seen: set[str] = set()
@@ -159,7 +166,12 @@ def config_flags(
             if isinstance(sub, type) and issubclass(sub, BaseModel):
                 walk(sub, key + ".")
                 continue
-            out.append(_flag_for(key, field, flags.get(key, "--" + key.replace(".", "-").replace("_", "-"))))
+            names = flags.get(key, "--" + key.replace(".", "-").replace("_", "-"))
+            first, *more = (names,) if isinstance(names, str) else names
+            spec = _flag_for(key, field, first)
+            if more and spec.negative:
+                raise TypeError(f"{key}: a bool flag takes no alias")
+            out.append(dataclasses.replace(spec, aliases=tuple(more)))
 
     walk(cls, "")
     unknown = (set(flags) - {f.key for f in out} - set(exclude)) | (set(exclude) - seen)
@@ -169,13 +181,13 @@ def config_flags(
 
 
 def _option(f: ConfigFlag) -> Any:
-    names = (f"{f.flag}/{f.negative}",) if f.negative else (f.flag,)
+    names = (f"{f.flag}/{f.negative}",) if f.negative else (f.flag, *f.aliases)
     return Annotated[f.annotation | None, typer.Option(*names, help=f.help, rich_help_panel=PANEL)]
 
 
 def config_options(
     cls: type[StageConfig],
-    flags: dict[str, str] | None = None,
+    flags: dict[str, str | tuple[str, ...]] | None = None,
     exclude: dict[str, str] | None = None,
     preset: Callable[[dict[str, Any]], dict[str, Any] | None] | None = None,
 ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
@@ -193,7 +205,7 @@ def config_options(
         own = [p.replace(annotation=hints[p.name]) for p in inspect.signature(fn).parameters.values()]
         own = [p for p in own if p.name != "cfg"]
         taken = {n for p in own for n in _names(p.annotation)}
-        clash = taken & {n for f in specs for n in (f.flag, f.negative) if n}
+        clash = taken & {n for f in specs for n in (f.flag, f.negative, *f.aliases) if n}
         if clash:
             raise TypeError(f"{fn.__name__}: verb options {sorted(clash)} shadow config flags")
         gen = [

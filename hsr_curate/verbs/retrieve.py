@@ -83,8 +83,13 @@ def retrieve(
 
 
 #: encode trains and applies the behaviour VAE: its flags are RetrieveConfig's VAE, seed and engine
-#: fields; ``--epochs`` / ``--latent`` are encode's public spellings of ``vae_epochs`` / ``vae_latent``
-_ENCODE_FLAGS = {"vae_epochs": "--epochs", "vae_latent": "--latent", **ENGINE_FLAGS}
+#: fields; ``--epochs`` / ``--latent`` are encode's public spellings of ``vae_epochs`` / ``vae_latent``,
+#: and retrieve's ``--vae-epochs`` / ``--vae-latent`` work too (the same setting of the same config)
+_ENCODE_FLAGS = {
+    "vae_epochs": ("--epochs", "--vae-epochs"),
+    "vae_latent": ("--latent", "--vae-latent"),
+    **ENGINE_FLAGS,
+}
 _ENCODE_EXCLUDED = {
     f.key: "a retrieval setting (retrieve's flag); encode only trains and applies the behaviour VAE"
     for f in config_flags(RetrieveConfig)

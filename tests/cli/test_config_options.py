@@ -86,7 +86,7 @@ def test_public_flag_names_are_kept():
         "--shard-frames",
         "--remote-base",
     } <= encode
-    assert not encode & {"--method", "--vae-epochs", "--top-episodes", "--camera"}  # retrieve's, not encode's
+    assert not encode & {"--method", "--top-episodes", "--camera"}  # retrieve's, not encode's
     assert {"--include-failures", "--budget-frames", "--strap-features", "--seed"} <= _options("retrieve")
     assert {"--prior-episodes", "--methods", "--seeds", "--tasks", "--ablations", "--preset"} <= _options(
         "bench"
@@ -226,3 +226,34 @@ def test_bench_help_names_every_preset():
 
     helptext = CliRunner().invoke(app, ["bench", "--help"], terminal_width=400).stdout
     assert all(f"'{name}'" in helptext for name in BENCH_PRESETS), helptext
+
+
+def test_a_flag_may_have_aliases_and_encode_takes_retrieves_vae_spellings():
+    """encode keeps its public ``--epochs`` and also takes retrieve's ``--vae-epochs``: the same field
+    of the same config, so a user who reads one verb's help can type it on the other."""
+    import typer.main
+
+    from hsr_curate.cli import app
+
+    seen: dict = {}
+    demo = typer.Typer()
+
+    @demo.command()
+    @config_options(DemoConfig, flags={"demo_steps": ("--steps", "--demo-steps")})
+    def run(
+        out: Annotated[Path, typer.Option("--out")],
+        config: Annotated[Path | None, typer.Option("--config")] = None,
+        *,
+        cfg: C.StageConfig,
+    ) -> None:
+        seen["cfg"] = cfg
+
+    for flag in ("--steps", "--demo-steps"):
+        res = CliRunner().invoke(demo, ["--out", "o", flag, "9"])
+        assert res.exit_code == 0, res.output
+        assert seen.pop("cfg").demo_steps == 9
+    bad = CliRunner().invoke(demo, ["--out", "o", "--demo-steps", "0"])
+    assert str(bad.exception) == "--steps: must be at least 1 (got 0)"  # the verb's own spelling
+    encode = typer.main.get_command(app).commands["encode"]
+    opts = {o for p in encode.params for o in p.opts}
+    assert {"--epochs", "--vae-epochs", "--latent", "--vae-latent"} <= opts
