@@ -36,10 +36,13 @@ def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
+#: the dataset format this tool reads: lerobot's ``CODEBASE_VERSION`` (a test keeps them equal), not
+#: imported from it, since importing lerobot costs seconds and the report opens datasets without it
+CODEBASE_VERSION = "v3.0"
+
+
 def _check_version(path: Path, info: dict) -> None:
     """Refuse other major versions here: lerobot's own refusal is a multi-line banner."""
-    from lerobot.datasets.dataset_metadata import CODEBASE_VERSION
-
     v = info.get("codebase_version")
     m = re.fullmatch(r"v?(\d+)(\.\d+)*", v) if isinstance(v, str) else None
     if m is None:

@@ -22,6 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from hsr_curate.data.mapping import FeatureMapping, load_mapping
+from hsr_curate.data.validate import check_info
 from hsr_curate.errors import DataError
 
 
@@ -37,9 +38,9 @@ class LiteDataset:
             self.info = json.loads(info_f.read_text())
         except json.JSONDecodeError as e:
             raise DataError(f"{info_f}: not valid JSON ({e.msg} at line {e.lineno})") from e
-        for k in ("features", "fps", "data_path"):
-            if k not in self.info:
-                raise DataError(f"{info_f}: field '{k}' missing")
+        check_info(info_f, self.info)  # the checks open_dataset makes, without importing lerobot
+        if not isinstance(self.info.get("data_path"), str):
+            raise DataError(f"{info_f}: field 'data_path' missing")
         self.features: dict[str, dict] = dict(self.info["features"])
         self.fps = int(self.info["fps"])
         self.mapping = load_mapping(mapping, self.features)

@@ -178,3 +178,21 @@ def test_a_metadata_only_root_opens_without_the_hub(copy, no_hub):
     root = copy()
     shutil.rmtree(root / "data")
     assert open_dataset(root).num_episodes > 0
+
+
+def test_the_format_version_is_lerobots():
+    from lerobot.datasets.dataset_metadata import CODEBASE_VERSION
+
+    from hsr_curate.data import validate
+
+    assert validate.CODEBASE_VERSION == CODEBASE_VERSION
+
+
+def test_the_reports_reader_makes_the_same_info_checks(copy):
+    """The report opens datasets without lerobot (report/lite.py); a bad info.json is the same line."""
+    from hsr_curate.report.lite import LiteDataset
+
+    root = copy(fps="abc")
+    with pytest.raises(DataError) as e:
+        LiteDataset(root)
+    assert str(e.value) == f"{root}/meta/info.json: field 'fps' must be a positive number (got 'abc')"
