@@ -14,11 +14,12 @@ upload is refused if it would appear in a file we generated. Nothing local is wr
 from __future__ import annotations
 
 import contextlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hsr_curate.config import PublishConfig
-from hsr_curate.errors import HsrError
+from hsr_curate.errors import DataError, HsrError
 from hsr_curate.publish.cards import HISTOGRAM_PATH, render_card
 from hsr_curate.publish.provenance import histogram_png, load_provenance
 
@@ -90,8 +91,10 @@ def plan_upload(subset: str | Path, repo_id: str, cfg: PublishConfig | None = No
         files.append(UploadFile(rel.as_posix(), p))
     files.append(UploadFile("README.md", card.encode()))
     for name in PROVENANCE_FILES:
-        if (prov.out_dir / name).is_file():
-            files.append(UploadFile(f"hsr/{name}", prov.out_dir / name))
+        src = prov.out_dir / name
+        if src.is_file():  # the JSON files name this machine's paths: upload them by name only
+            body = _without_local_paths(src) if name.endswith(".json") else src
+            files.append(UploadFile(f"hsr/{name}", body))
     files.append(UploadFile(HISTOGRAM_PATH, histogram_png(prov)))
     version = str(prov.info.get("codebase_version", "v3.0"))
     tags = [version] + ([tag] if tag and tag != version else [])
@@ -106,6 +109,32 @@ def plan_upload(subset: str | Path, repo_id: str, cfg: PublishConfig | None = No
         tags,
         commit_message=f"hsr-curate: {where} retrieval for {'; '.join(prov.target_tasks)}"[:200],
     )
+
+
+#: fields of retrieval.json / manifest.json that hold a path on this machine (dataset roots, the
+#: plan file, the skills dir); published, they keep only the last component, as the card does
+LOCAL_PATH_KEYS = ("root", "path", "skills_dir")
+
+
+def _without_local_paths(path: Path) -> bytes:
+    """``path``'s JSON with every local path reduced to its name: a published provenance file must
+    not carry the uploader's directories (a home dir names its user)."""
+
+    def strip(obj):
+        if isinstance(obj, dict):
+            return {
+                k: Path(v).name if k in LOCAL_PATH_KEYS and isinstance(v, str) and v else strip(v)
+                for k, v in obj.items()
+            }
+        if isinstance(obj, list):
+            return [strip(v) for v in obj]
+        return obj
+
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise DataError(f"{path}: not valid JSON ({e.__class__.__name__}: {e})") from e
+    return (json.dumps(strip(data), indent=2) + "\n").encode()
 
 
 def _refuse_token_leak(plan: UploadPlan, token: str) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import socket
+from pathlib import Path
 
 import hsr_tests_retrieval_fixture as retrieval_fixture  # registered by conftest.py
 import pytest
@@ -99,8 +100,18 @@ def test_publish_uploads_dataset_card_and_provenance(retrieval_out, hub_env, tmp
         assert TOKEN.encode() not in data, name
     assert TOKEN not in r.stdout + r.stderr
     assert files["hsr/retrieved_tasks.png"].startswith(b"\x89PNG")
-    assert files["hsr/retrieval.json"] == (out / "retrieval.json").read_bytes()
     assert files["hsr/manifest.parquet"] == (out / "manifest.parquet").read_bytes()
+    # the JSON provenance travels without this machine's paths: roots and the plan by name only
+    local = json.loads((out / "retrieval.json").read_text())
+    sent = json.loads(files["hsr/retrieval.json"])
+    assert sent["prior"]["root"] == Path(local["prior"]["root"]).name
+    assert sent["target"]["root"] == Path(local["target"]["root"]).name
+    assert {k: v for k, v in sent.items() if k not in ("prior", "target", "plan")} == {
+        k: v for k, v in local.items() if k not in ("prior", "target", "plan")
+    }
+    for name in ("hsr/retrieval.json", "hsr/manifest.json"):
+        if name in files:
+            assert str(retrieval_out["root"]).encode() not in files[name], name
 
     card = files["README.md"].decode()
     for needle in (
