@@ -178,6 +178,7 @@ def query_views(run: Run, lengths: pd.Series, plan_subtasks: list[dict]) -> list
                 "instruction": text,
                 "plan": by_text.get(text),
                 "best_similarity": _num(f.get("best_similarity")),
+                "best_retrieved": _num(f.get("best_retrieved")),  # None in a retrieval.json before it
                 "skill_gated": f.get("skill_gated"),
                 "lang_episodes": int(mine["episode_index"].nunique()),
                 "lang_frames": int((mine["to_frame"] - mine["from_frame"]).sum()),

@@ -118,7 +118,9 @@ def language_stage(
             {
                 "subtask": q,
                 "instruction": text,
-                "best_similarity": best,
+                "best_similarity": best,  # over the whole prior: what "matches nothing" is judged on
+                # over the episodes kept: under best_similarity where a skill gate left the best out
+                "best_retrieved": float(sims_q.max()) if n_q else None,
                 "matched": matched,
                 "skill_gated": bool(gate is not None and gate.any()),
                 "episodes": n_q,

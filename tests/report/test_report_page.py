@@ -110,6 +110,7 @@ def test_page_has_every_section_and_resolvable_images(report, pipeline):
         "the page must not load anything remote"
     )
     assert report["res"]["bytes"] < 5e6
+    assert "best language similarity retrieved" in report["html"]
 
 
 def test_plan_table_and_skill_map_match_the_artifacts(report, pipeline):
@@ -142,6 +143,9 @@ def test_subtask_views_show_what_the_rerank_kept(pipeline):
         assert q["tasks"], q["instruction"]
         scores = [t["score"] for t in q["tasks"]]
         assert scores == sorted(scores, reverse=True)  # best language similarity first
+        # the page's "best similarity retrieved" is the best of what is listed under it
+        assert q["best_retrieved"] == pytest.approx(scores[0], abs=1e-6), q["instruction"]
+        assert q["best_retrieved"] <= q["best_similarity"] + 1e-6
         for t in q["tasks"]:
             eps = set(q["episode_ids"]) & set(lang.loc[lang["task"] == t["task"], "episode_index"])
             assert t["episodes"] == len(eps)

@@ -256,6 +256,11 @@ def test_plan_skills_gate_the_language_stage(synth, tmp_path):
     assert set(man[man.subtask == "open the drawer"].task) == {"open the drawer"}
     assert res["method_stats"]["per_query"][0]["skill_gated"] is True
     assert res["method_stats"]["per_query"][1]["skill_gated"] is False
+    # the best similarity of what was kept, beside the whole prior's best (a gate may leave it out)
+    for p in res["method_stats"]["per_query"]:
+        kept = man[man.subtask == p["instruction"]].score.max()
+        assert p["best_retrieved"] == pytest.approx(kept)
+        assert p["best_retrieved"] <= p["best_similarity"] + 1e-6
     off = retrieve(
         synth["prior"],
         synth["target"],
