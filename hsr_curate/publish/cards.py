@@ -42,7 +42,9 @@ def _skill_label(index: int | None, name: str | None) -> str:
     return " ".join(parts) or "—"
 
 
-def _param(v: object) -> str:
+def card_value(v: object) -> str:
+    """A parameter as a card shows it: JSON (``null``, ``true``), not Python's ``None`` / ``True``,
+    and safe inside a Markdown table cell."""
     text = v if isinstance(v, str) else json.dumps(v, default=str, sort_keys=True)
     return text.replace("|", "\\|").replace("`", "'")
 
@@ -102,7 +104,7 @@ def card_context(
             for s in prov.plan
         ],
         "plan_source": Path(prov.plan_source).name if prov.plan_source else None,
-        "parameters": [(k, _param(v)) for k, v in sorted(prov.parameters.items())],
+        "parameters": [(k, card_value(v)) for k, v in sorted(prov.parameters.items())],
         "counts": counts,
         "candidates": _candidates(prov.retrieval.get("candidates"), prov.method_stats),
         "prior_percent": "—"

@@ -136,6 +136,8 @@ def _render_card(summ: dict, retrieval_set: str, method_doc: str) -> str:
     (``retrieval.json`` keeps the full paths for this machine)."""
     from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
+    from hsr_curate.publish.cards import card_value
+
     env = Environment(
         loader=FileSystemLoader(CARDS_DIR), undefined=StrictUndefined, keep_trailing_newline=True
     )
@@ -158,7 +160,7 @@ def _render_card(summ: dict, retrieval_set: str, method_doc: str) -> str:
         },
         candidates=summ["candidates"],
         reads_language=bool(per_query),
-        parameters=summ["parameters"],
+        parameters={k: card_value(v) for k, v in summ["parameters"].items()},
         counts=st,
         histogram=st["histogram"],
         created=summ["created"],

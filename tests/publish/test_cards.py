@@ -46,7 +46,7 @@ def test_missing_plan_file_falls_back_to_subtask_texts(retrieval_out, tmp_path):
     prov = load_provenance(out / "d_rerank")
     assert [s.instruction for s in prov.plan] == ["open the drawer", "pick up the red block"]
     assert prov.plan[0].confidence is None and prov.plan_source is None
-    assert "| 0 | open the drawer | — | — | — | 8 |" in render_card(prov, "user/name")
+    assert "| 1 | open the drawer | — | — | — | 8 |" in render_card(prov, "user/name")
 
 
 def test_existing_histogram_png_is_reused(retrieval_out, tmp_path):

@@ -337,3 +337,18 @@ def test_a_no_copy_retrieval_from_relative_roots_is_read_from_another_directory(
     monkeypatch.chdir(tmp_path)
     sets = open_inputs(synth["target"], out, "two-stage")
     assert sets["d_lang"].src.root.resolve() == synth["prior"].resolve()
+
+
+def test_subset_cards_show_json_values_and_count_subtasks_from_one(synth, tmp_path):
+    """The card retrieve writes beside each subset: parameters as JSON (``null``, ``true``, not
+    Python's ``None`` / ``True``), subtasks numbered as the report numbers them, and no failed-episode
+    count where the prior has no success flag to count them by."""
+    out = tmp_path / "cards"
+    retrieve(synth["prior"], synth["target"], out, cfg=fast_cfg(rerank=False), plan=synth["plan"])
+    card = (out / "d_lang" / "README.md").read_text()
+    assert "| `budget_frames` | `null` |" in card and "| `decompose` | `true` |" in card
+    assert "None" not in card and "True" not in card
+    assert "| 1 | open the drawer |" in card and "| 2 | pick up the red block |" in card
+    summ = json.loads((out / "retrieval.json").read_text())
+    if not summ["candidates"].get("success_key"):
+        assert "| failed source episodes | unknown (no success flag) |" in card
