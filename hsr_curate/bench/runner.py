@@ -31,6 +31,7 @@ from hsr_curate.bench.keys import (
     base_key,
     checkpoint_key,
     generation,
+    given_prior_key,
     oracle_key,
     plan_key,
     prior_key,
@@ -263,7 +264,7 @@ class Bench:
         cfg, gen = self.cfg, generation(self.cfg)
         if cfg.prior is not None:
             self.prior = Path(cfg.prior)
-            self.prior_key = stable_hash(str(self.prior.resolve()))
+            self.prior_key = given_prior_key(self.prior)
         elif all(v.method is None for v in self.variants) and cfg.base_policy != "prior":
             # BC alone reads no prior (nor does a base policy given as a checkpoint)
             self.prior, self.prior_key = self.out / "data" / "prior", "unused"

@@ -44,6 +44,7 @@ class PlanResult:
     mode: str
     unscored_skills: bool
     skills_dir: str | None
+    skills_definition: str | None  # SkillSet.definition of skills_dir (None: not grounded)
     rejected: list[dict]
     warnings: list[str]
 
@@ -134,6 +135,8 @@ def plan_instruction(
         # absolute: retrieve reads it from wherever PLAN.json is used (a relative one is taken
         # relative to PLAN.json's directory there)
         "skills_dir": str(grounding.root.resolve()) if grounding is not None and grounding.root else None,
+        # what the subtasks' skill indices mean: retrieve refuses a skills dir re-clustered since
+        "skills_definition": grounding.definition if grounding is not None else None,
         "rejected": rejected,
         "warnings": warnings,
     }

@@ -149,6 +149,24 @@ def plan_skills_dir(skills: Path | None, plan: dict | None, plan_path: Path | No
     return d
 
 
+def check_plan_skills(plan: dict | None, plan_path: Path | None, skills_dir: Path | None) -> None:
+    """Refuse a skills dir whose skills changed since ``plan`` grounded its subtasks in it
+    (``skills_definition``: re-clustered, other K): the old indices would gate each subtask onto
+    another skill, silently. A plan from before the field is not checked."""
+    from hsr_curate.skills.skillset import SKILLS_FILE, SkillSet
+
+    recorded = (plan or {}).get("skills_definition")
+    if recorded is None or skills_dir is None or not (Path(skills_dir) / SKILLS_FILE).is_file():
+        return
+    now = SkillSet.load(skills_dir).definition
+    if now != recorded:
+        raise DataError(
+            f"{plan_path or 'PLAN.json'}: field 'skills_definition' is {recorded}, but the skills of "
+            f"{Path(skills_dir) / SKILLS_FILE} are now {now} (re-clustered since the plan was made): "
+            "run plan again on these skills, or pass --no-skill-gate"
+        )
+
+
 def load_episode_skills(
     skills_dir: str | Path | None, prior: Source, needed: Iterable[int] | None = None
 ) -> tuple[pd.DataFrame | None, set[int] | None]:

@@ -13,6 +13,7 @@ from hsr_curate.data.compat import check_comparable
 from hsr_curate.fsutil import atomic_dir
 from hsr_curate.retrieve.base import RetrievalContext, finish_rows
 from hsr_curate.retrieve.inputs import (
+    check_plan_skills,
     choose_tasks,
     load_demos,
     load_episode_skills,
@@ -119,6 +120,7 @@ def retrieve(
             subtasks, plan_data, plan_path = load_plan(plan, task)
             gate = cfg.skill_gate and plan_data is not None and method.decomposes and cfg.decompose
             skills_dir = plan_skills_dir(skills, plan_data, plan_path) if gate else None
+            check_plan_skills(plan_data, plan_path, skills_dir)
             if plan_data is not None:
                 # resolved: readers of retrieval.json (publish's card) do not share this cwd
                 plan_data = {**plan_data, "_path": str(Path(plan_path).resolve()), "_skills_dir": skills_dir}

@@ -198,6 +198,18 @@ class SkillSet:
         idx = np.argmax(sims, axis=1)
         return idx.astype(np.int64), sims[np.arange(len(texts)), idx].astype(np.float32)
 
+    @property
+    def definition(self) -> str:
+        """What the skill indices mean (each index's name and instructions), hashed: a plan records
+        it, so a retrieval whose skills dir was re-clustered since then is refused instead of gating
+        subtasks onto whatever skills now carry their old indices. Confidences are left out:
+        re-scoring changes a plan's scores, not what its indices point at."""
+        from hsr_curate.cache import stable_hash
+
+        return stable_hash(
+            [(s["skill_index"], s["name"], sorted(s.get("instructions") or [])) for s in self.skills]
+        )
+
     def check_source(self, prior, episode_skills: Path | None = None) -> None:
         """Refuse a prior these skills were not clustered from (``source.fingerprint``).
 

@@ -44,7 +44,9 @@ def train(
         print_json(result)
         return
     for st in result.stages:
-        parts = ", ".join(f"{n} ({v['weight']:g}, {v['frames']} frames)" for n, v in st["datasets"].items())
+        parts = ", ".join(
+            f"{n} (weight {v['weight']:g}, {v['frames']} frames)" for n, v in st["datasets"].items()
+        )
         out.print(f"{st['name']}: {st['steps']} steps on {parts}")
     resumed = f", resumed from step {result.resumed_from}" if result.resumed_from else ""
     loss = f"{result.final_loss:.4f}" if result.final_loss is not None else "n/a"

@@ -320,3 +320,27 @@ def test_estimate_paces_the_prior_and_the_targets_each_by_their_own_steps(tmp_pa
     # a part no run recorded is paced as its kind: the newest run's average generate step
     other = estimate(history, {"generate": 1}, 0, {"generate:other": 1})
     assert other == {"seconds": {"generate": 103.3}, "total": 103.3}
+
+
+def test_a_given_prior_is_keyed_by_its_files_not_only_its_path(sim_prior: Path, tmp_path: Path) -> None:
+    """``bench --prior DIR`` regenerated or edited in place must not serve steps computed from the
+    old prior: its key follows the files (path, size, mtime), and a dry run then re-runs cluster."""
+    import os
+    import shutil
+
+    from hsr_curate.bench import runner
+    from hsr_curate.bench.keys import given_prior_key
+    from hsr_curate.config import BENCH_PRESETS, BenchConfig
+
+    prior = tmp_path / "prior"
+    shutil.copytree(sim_prior, prior)
+    key = given_prior_key(prior)
+    assert given_prior_key(prior) == key  # reading it changes nothing
+    data = sorted((prior / "data").rglob("*.parquet"))[0]
+    st = data.stat()
+    os.utime(data, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))  # rewritten in place
+    assert given_prior_key(prior) != key
+    cfg = BenchConfig(**{**BENCH_PRESETS["tiny"], "prior": prior, "methods": ["hsr"]})
+    b = runner.Bench(cfg, tmp_path / "b", dry_run=True)
+    b.preview()
+    assert b.prior_key == given_prior_key(prior)

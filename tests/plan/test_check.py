@@ -52,6 +52,9 @@ def test_clean_plan_has_empty_warnings(capsys, tmp_path, skills_dir):
     out = capsys.readouterr().out
     doc = json.loads((tmp_path / "p.json").read_text())
     assert doc["warnings"] == [] and "nothing flagged" in out
+    from hsr_curate.skills.skillset import SkillSet
+
+    assert doc["skills_definition"] == SkillSet.load(skills_dir).definition  # checked by retrieve
     code, _, _ = _plan(capsys, "turn on the stove", "--skills", str(skills_dir), "--check")
     assert code == 0
 

@@ -352,3 +352,31 @@ def test_subset_cards_show_json_values_and_count_subtasks_from_one(synth, tmp_pa
     summ = json.loads((out / "retrieval.json").read_text())
     if not summ["candidates"].get("success_key"):
         assert "| failed source episodes | unknown (no success flag) |" in card
+
+
+def test_a_plan_refuses_skills_reclustered_since_it_was_made(tmp_path):
+    """PLAN.json records what its skill indices meant; after re-clustering the same skills dir, the
+    old indices would gate subtasks onto other skills, so retrieve refuses (one line) instead."""
+    import shutil
+
+    from hsr_curate.errors import DataError
+    from hsr_curate.retrieve.inputs import check_plan_skills
+    from hsr_curate.skills.skillset import SkillSet
+
+    skills = tmp_path / "skills"
+    skills.mkdir()
+    shutil.copy(Path(__file__).parents[1] / "golden" / "data" / "skills.json", skills / "skills.json")
+    plan = {"skills_definition": SkillSet.load(skills).definition}
+    check_plan_skills(plan, tmp_path / "PLAN.json", skills)  # unchanged: accepted
+    check_plan_skills({}, tmp_path / "PLAN.json", skills)  # a plan from before the field: not checked
+    data = json.loads((skills / "skills.json").read_text())
+    data["skills"][0]["confidence"] = {"C": 0.5}  # re-scored only: the indices mean the same
+    (skills / "skills.json").write_text(json.dumps(data))
+    check_plan_skills(plan, tmp_path / "PLAN.json", skills)
+    data["skills"][0], data["skills"][1] = data["skills"][1], data["skills"][0]  # re-clustered
+    for i, s in enumerate(data["skills"]):
+        s["skill_index"] = i
+    (skills / "skills.json").write_text(json.dumps(data))
+    stale = r"PLAN.json: field 'skills_definition' is \w+, but .* \(re-clustered"
+    with pytest.raises(DataError, match=stale):
+        check_plan_skills(plan, tmp_path / "PLAN.json", skills)
