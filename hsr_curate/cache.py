@@ -43,3 +43,11 @@ def file_fingerprint(path: Path) -> list[tuple[str, int, int]]:
             st = f.stat()
             items.append((str(f.relative_to(path)), st.st_size, st.st_mtime_ns))
     return items
+
+
+def dataset_files_key(root: str | Path) -> str:
+    """A LeRobot dataset's metadata and data files as they are now (path, size, mtime): what a
+    cached scoring policy was trained on, and what a ``--no-copy`` retrieval's frame ranges point
+    into (``train`` warns when it changed since)."""
+    root = Path(root)
+    return stable_hash(file_fingerprint(root / "meta"), file_fingerprint(root / "data"))

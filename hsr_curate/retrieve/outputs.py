@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from hsr_curate import __version__
+from hsr_curate.cache import dataset_files_key
 from hsr_curate.console import dumps
 from hsr_curate.data import Segment
 from hsr_curate.data.manifest import subset_dir
@@ -98,6 +99,7 @@ def summary(ctx: RetrievalContext, method, sel: Selection, rows: pd.DataFrame, p
         # read them from wherever they run, not from retrieve's working directory
         "prior": {
             "root": _abs(ctx.prior.root),
+            "files": dataset_files_key(ctx.prior.root),  # train on a --no-copy retrieval checks it
             "repo_id": ctx.prior.repo_id,
             "revision": ctx.prior.revision,
             "episodes": ctx.prior.num_episodes,

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hsr_curate.cache import cache_root, file_fingerprint, stable_hash
+from hsr_curate.cache import cache_root, dataset_files_key, stable_hash
 from hsr_curate.config import ScoreConfig, TrainConfig
 from hsr_curate.console import dumps, info
 from hsr_curate.errors import DataError, HsrError
@@ -296,7 +296,7 @@ def run_score(
     )
     # engine: same result; include_failures: already in the split
     train_cfg = cfg.model_dump(mode="json", exclude={"alpha", "beta", "engine", "include_failures"})
-    fp = stable_hash(file_fingerprint(src.root / "meta"), file_fingerprint(src.root / "data"))
+    fp = dataset_files_key(src.root)
     key = stable_hash(
         "score-v1", fp, split.train, train_cfg, TrainConfig(obs=cfg.obs).model_dump(mode="json")
     )

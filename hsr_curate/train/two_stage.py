@@ -178,8 +178,18 @@ def _manifest_sets(retrieved_dir: Path) -> dict[str, TrainSet]:
     """``d_lang`` / ``d_rerank`` as frame ranges of the prior (a ``--no-copy`` retrieval): the rows
     of the retrieval sets written to each dir (``stage`` ``lang``, or a baseline's one set, ->
     ``d_lang``; ``rerank`` -> ``d_rerank``), as ``train`` would read the copied subsets."""
+    from hsr_curate.cache import dataset_files_key
+
     prior_root, revision, ranges = _manifest_ranges(retrieved_dir)
     prior = open_dataset(prior_root, revision=revision)
+    recorded = (json.loads((retrieved_dir / "retrieval.json").read_text()).get("prior") or {}).get("files")
+    if recorded is not None and recorded != dataset_files_key(prior.root):
+        # a warning, not a refusal: a copy of the prior (cp without -p) has other mtimes, same frames
+        warn(
+            f"{retrieved_dir / 'retrieval.json'}: the prior {prior.root} has other files than when it was "
+            "retrieved from (field 'prior.files'); if its frames changed, these ranges point at other "
+            "frames: re-run retrieve"
+        )
     return {name: TrainSet(prior, rows) for name, rows in ranges.items()}
 
 

@@ -380,3 +380,26 @@ def test_a_plan_refuses_skills_reclustered_since_it_was_made(tmp_path):
     stale = r"PLAN.json: field 'skills_definition' is \w+, but .* \(re-clustered"
     with pytest.raises(DataError, match=stale):
         check_plan_skills(plan, tmp_path / "PLAN.json", skills)
+
+
+def test_train_warns_when_a_no_copy_retrievals_prior_changed_since(synth, tmp_path, monkeypatch):
+    """A ``--no-copy`` retrieval is frame ranges into the prior: ``train`` reading it after the prior
+    was rewritten in place (same lengths, other frames) says so instead of training silently."""
+    import os
+    import shutil
+
+    import hsr_curate.train.two_stage as ts
+
+    prior = tmp_path / "prior"
+    shutil.copytree(synth["prior"], prior)
+    out = tmp_path / "nc"
+    retrieve(prior, synth["target"], out, cfg=fast_cfg(method="language", no_copy=True, rerank=False))
+    said: list[str] = []
+    monkeypatch.setattr(ts, "warn", said.append)
+    ts.open_inputs(synth["target"], out, "two-stage")
+    assert said == []
+    data = sorted((prior / "data").rglob("*.parquet"))[0]
+    st = data.stat()
+    os.utime(data, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
+    ts.open_inputs(synth["target"], out, "two-stage")
+    assert len(said) == 1 and "field 'prior.files'" in said[0] and "re-run retrieve" in said[0]
