@@ -23,11 +23,13 @@ from hsr_curate.fsutil import write_text_atomic
 
 class CachedStep:
     """A cached bench step: ``run(fn)`` calls ``fn(path)`` only when ``.NAME.key`` beside ``path``
-    differs from ``key`` (the content hash of the step's inputs and config)."""
+    differs from ``key`` (the content hash of the step's inputs and config), or when one of the
+    ``required`` files inside ``path`` is gone (a damaged output is recomputed, not trusted)."""
 
-    def __init__(self, path: Path, key: str):
+    def __init__(self, path: Path, key: str, required: tuple[str, ...] = ()):
         # the package version is part of every key: an upgrade recomputes instead of trusting old outputs
         self.path, self.key = Path(path), stable_hash(key, __version__)
+        self.required = required
 
     @property
     def key_file(self) -> Path:
@@ -36,7 +38,10 @@ class CachedStep:
     @property
     def done(self) -> bool:
         return (
-            self.path.exists() and self.key_file.is_file() and self.key_file.read_text().strip() == self.key
+            self.path.exists()
+            and self.key_file.is_file()
+            and self.key_file.read_text().strip() == self.key
+            and all((self.path / f).is_file() for f in self.required)
         )
 
     def run(self, fn: Callable[[Path], object]) -> bool:

@@ -138,6 +138,15 @@ def _set_threads(n: int) -> None:
         pass
 
 
+#: the files a cached step's dir must still hold to count as done (what later steps read): one
+#: deleted by hand makes the step run again instead of failing a later step with a missing file
+REQUIRED: dict[str, tuple[str, ...]] = {
+    "generate": ("meta/info.json",),
+    "base": ("policy.json", "model.safetensors"),
+    "cluster+score": ("skills.json", "episode_skills.parquet"),
+    "retrieve": ("retrieval.json", "manifest.parquet"),
+}
+
 #: one line per bench run over a BENCH_DIR: its times and how many steps of each kind ran / were cached
 HISTORY = "timings-history.jsonl"
 
@@ -240,7 +249,7 @@ class Bench:
         keeps the keys it always had: the report is not timed) and log it in ``ran``; ``part``
         also times it under ``kind:part`` (:class:`Timings`). Returns whether ``path`` holds the
         step's output now (in a dry run: whether it is cached)."""
-        st = CachedStep(path, key)
+        st = CachedStep(path, key, REQUIRED.get(kind, ()))
         if self.dry_run:
             if not st.done:
                 self.pending.append(StepRun(kind, str(path.relative_to(self.out))))

@@ -29,6 +29,14 @@ def test_steps_rerun_only_downstream_of_a_change(sim_prior: Path, tmp_path: Path
     assert _ran(again) == []
     pd.testing.assert_frame_equal(again.results, first.results)
 
+    # a cached step missing a file later steps read (deleted by hand) runs again, as the dry run
+    # says, instead of failing the run with a FileNotFoundError; what it reads did not change
+    (tmp_path / "retrieved" / "random" / TASK / "manifest.parquet").unlink()
+    assert runner.preview_steps(cfg, tmp_path)["steps"]["to_run"] == {"retrieve": 1}
+    mended = runner.run_steps(cfg, tmp_path)
+    assert _ran(mended) == [("retrieve", f"retrieved/random/{TASK}")]
+    pd.testing.assert_frame_equal(mended.results, first.results)
+
     # the evaluation's rollouts: every evaluation reruns (and the table), no checkpoint is retrained
     fewer = cfg.model_copy(update={"episodes": 2})
     ev = runner.run_steps(fewer, tmp_path)
