@@ -312,6 +312,8 @@ def preview_lines(preview: dict, history: Path) -> list[str]:
 
     cells, est = preview["cells"], preview["estimate"]
     lines = [f"cells: {cells['total']} in all, {cells['cached']} cached, {cells['train']} to train"]
+    if cells.get("evaluate"):
+        lines[0] += f", {cells['evaluate']} to evaluate only (trained, not evaluated)"
     if cells["copy"]:
         lines[0] += f", {cells['copy']} to copy from a twin with the same training data"
     if cells["unknown"]:

@@ -226,9 +226,12 @@ class Bench:
         known = [c for _, _, c in self.cells()]
         done, todo, twins, _ = self.partition(known)
         total = len(self.variants) * len(self.specs) * len(self.cfg.seeds)
-        cells = {"total": total, "cached": len(done), "train": len(todo), "copy": len(twins)}
-        cells["unknown"] = total - len(known)
-        cells["to_run"] = cells["train"] + cells["unknown"]  # at most: unknown ones may turn out twins
+        # a cell whose checkpoint is cached but not its evaluation (eval.json deleted, other rollouts)
+        evaluate = sum(CachedStep(Path(c.run_dir), c.run_key).done for c in todo)
+        cells = {"total": total, "cached": len(done), "train": len(todo) - evaluate, "evaluate": evaluate}
+        cells |= {"copy": len(twins), "unknown": total - len(known)}
+        # at most: unknown ones may turn out twins
+        cells["to_run"] = cells["train"] + cells["evaluate"] + cells["unknown"]
         return {
             "steps": {"to_run": dict(self.timings.ran), "cached": dict(self.timings.cached)},
             "pending": [dataclasses.asdict(s) for s in self.pending],

@@ -256,7 +256,9 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     to_run = {"generate": 1, "cluster+score": 1, "plan": 1, "retrieve": 1}  # the prior is given
     assert fresh["steps"] == {"to_run": to_run, "cached": {}}
     # bc's cell reads no retrieval: it is known to train; random's waits for its retrieval's key
-    assert fresh["cells"] == {"total": 2, "cached": 0, "train": 1, "copy": 0, "unknown": 1, "to_run": 2}
+    assert fresh["cells"] == {
+        "total": 2, "cached": 0, "train": 1, "evaluate": 0, "copy": 0, "unknown": 1, "to_run": 2
+    }  # fmt: skip
     assert fresh["estimate"] is None
 
     runner.run_steps(cfg, out)
@@ -276,7 +278,9 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     # a second seed: two cells to train, at the first run's pace per cell
     two = cfg.model_copy(update={"seeds": [0, 1]})
     more = runner.preview_steps(two, out)
-    assert more["cells"] == {"total": 4, "cached": 2, "train": 2, "copy": 0, "unknown": 0, "to_run": 2}
+    assert more["cells"] == {
+        "total": 4, "cached": 2, "train": 2, "evaluate": 0, "copy": 0, "unknown": 0, "to_run": 2
+    }  # fmt: skip
     history = json.loads((out / runner.HISTORY).read_text())
     # the prior was given: the one generate step is a target's, timed as that part
     assert history["parts"].keys() == {"generate:targets"}
@@ -297,6 +301,11 @@ def test_dry_run_says_what_would_run_and_writes_nothing(sim_prior: Path, tmp_pat
     (out / runner.HISTORY).write_text(json.dumps(history) + "\n")
     ran = runner.run_steps(two, out)  # and the run does what the preview said
     assert [k for k, _ in _ran(ran) if k in ("train", "copy")] == ["train", "train"]
+    # a cell trained but not evaluated (its eval.json deleted) is one to evaluate, not to train
+    (out / "runs" / "bc" / TASK / "seed1" / "eval.json").unlink()
+    left = runner.preview_steps(two, out)["cells"]
+    assert (left["train"], left["evaluate"], left["to_run"]) == (0, 1, 1)
+    assert [k for k, _ in _ran(runner.run_steps(two, out)) if k != "report"] == ["eval"]
 
 
 def test_estimate_paces_the_prior_and_the_targets_each_by_their_own_steps(tmp_path: Path) -> None:

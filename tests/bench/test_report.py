@@ -169,7 +169,7 @@ def test_dry_run_lines_account_for_every_cell(tmp_path):
     still has to make are named there, not only on a later line."""
     from hsr_curate.bench.report import preview_lines
 
-    cells = {"total": 4, "cached": 1, "train": 1, "copy": 1, "unknown": 1, "to_run": 2}
+    cells = {"total": 4, "cached": 1, "train": 1, "evaluate": 0, "copy": 1, "unknown": 1, "to_run": 2}
     lines = preview_lines({"cells": cells, "estimate": None, "steps": {"to_run": {}}}, tmp_path / "h.jsonl")
     assert lines[0] == (
         "cells: 4 in all, 1 cached, 1 to train, 1 to copy from a twin with the same training data, "
