@@ -51,6 +51,13 @@ def dumps(obj: Any, indent: int | None = 2) -> str:
     return json.dumps(obj, default=_default, indent=indent)
 
 
+def card_value(v: object) -> str:
+    """A parameter as a card shows it: JSON (``null``, ``true``), not Python's ``None`` / ``True``,
+    and safe inside a Markdown table cell."""
+    text = v if isinstance(v, str) else json.dumps(v, default=str, sort_keys=True)
+    return text.replace("|", "\\|").replace("`", "'")
+
+
 def print_json(obj: Any) -> None:
     """``--json``: one document on stdout. A stage's result dataclass prints field by field (Paths
     as str), so the verb's JSON is the object the stage function returned."""

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from hsr_curate import __version__
 from hsr_curate.config import PublishConfig, config_default
+from hsr_curate.console import card_value
 from hsr_curate.errors import HsrError
 from hsr_curate.publish.provenance import Provenance
 
@@ -40,13 +41,6 @@ def _fmt(v: object, digits: int = 3) -> str:
 def _skill_label(index: int | None, name: str | None) -> str:
     parts = ([f"#{index}"] if index is not None else []) + ([f"({name})"] if name else [])
     return " ".join(parts) or "—"
-
-
-def card_value(v: object) -> str:
-    """A parameter as a card shows it: JSON (``null``, ``true``), not Python's ``None`` / ``True``,
-    and safe inside a Markdown table cell."""
-    text = v if isinstance(v, str) else json.dumps(v, default=str, sort_keys=True)
-    return text.replace("|", "\\|").replace("`", "'")
 
 
 def _candidates(c: dict | None, method_stats: dict) -> str | None:

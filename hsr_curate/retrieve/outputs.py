@@ -138,7 +138,7 @@ def _render_card(summ: dict, retrieval_set: str, method_doc: str) -> str:
     (``retrieval.json`` keeps the full paths for this machine)."""
     from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
-    from hsr_curate.publish.cards import card_value
+    from hsr_curate.console import card_value
 
     env = Environment(
         loader=FileSystemLoader(CARDS_DIR), undefined=StrictUndefined, keep_trailing_newline=True
