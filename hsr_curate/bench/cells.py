@@ -78,16 +78,19 @@ class Cell:
     twin_key: str
 
     @property
+    def checkpoint(self) -> CachedStep:
+        """The cell's training step (its run dir under ``run_key``)."""
+        return CachedStep(Path(self.run_dir), self.run_key)
+
+    @property
     def eval_key(self) -> str:
         # num_envs is not part of it: outcomes do not depend on it (tests/sim/test_batched_eval.py)
-        return stable_hash(
-            CachedStep(Path(self.run_dir), self.run_key).key, self.episodes, self.seed, self.suite
-        )
+        return stable_hash(self.checkpoint.key, self.episodes, self.seed, self.suite)
 
     def cached_eval(self) -> dict | None:
         """The stored evaluation when both the checkpoint and the evaluation are current."""
         f = Path(self.run_dir) / "eval.json"
-        if not (CachedStep(Path(self.run_dir), self.run_key).done and f.is_file()):
+        if not (self.checkpoint.done and f.is_file()):
             return None
         ev = json.loads(f.read_text())
         return ev if ev.get("key") == self.eval_key else None
@@ -108,7 +111,7 @@ def run_cell(cell: Cell) -> dict:
         tcfg = TrainConfig(**cell.train_config)
         # the bench owns run_dir: an unfinished run with the same config resumes, one left by another
         # config (a killed run before a change) is discarded instead of stopping the whole bench
-        if CachedStep(run_dir, cell.run_key).run(
+        if cell.checkpoint.run(
             lambda p: train(cell.target_dir, cell.retrieval_dir, tcfg, p, overwrite=True, show_progress=False)
         ):
             ran.append("train")

@@ -28,10 +28,10 @@ def given_prior_key(root: Path) -> str:
     """``bench --prior DIR``: where it is and what is in it (each file's path, size and mtime under
     meta/, data/ and videos/), so a prior regenerated or edited in place re-runs every step that
     reads it instead of serving results computed from the old one."""
-    from hsr_curate.cache import file_fingerprint
+    from hsr_curate.cache import dataset_files_key, file_fingerprint
 
     root = Path(root)
-    return stable_hash(str(root.resolve()), *(file_fingerprint(root / d) for d in ("meta", "data", "videos")))
+    return stable_hash(str(root.resolve()), dataset_files_key(root), file_fingerprint(root / "videos"))
 
 
 def target_key(cfg: BenchConfig, spec: TaskSpec) -> str:

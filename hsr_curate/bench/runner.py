@@ -227,7 +227,7 @@ class Bench:
         done, todo, twins, _ = self.partition(known)
         total = len(self.variants) * len(self.specs) * len(self.cfg.seeds)
         # a cell whose checkpoint is cached but not its evaluation (eval.json deleted, other rollouts)
-        evaluate = sum(CachedStep(Path(c.run_dir), c.run_key).done for c in todo)
+        evaluate = sum(c.checkpoint.done for c in todo)
         cells = {"total": total, "cached": len(done), "train": len(todo) - evaluate, "evaluate": evaluate}
         cells |= {"copy": len(twins), "unknown": total - len(known)}
         # at most: unknown ones may turn out twins

@@ -180,9 +180,9 @@ def _manifest_sets(retrieved_dir: Path) -> dict[str, TrainSet]:
     ``d_lang``; ``rerank`` -> ``d_rerank``), as ``train`` would read the copied subsets."""
     from hsr_curate.cache import dataset_files_key
 
-    prior_root, revision, ranges = _manifest_ranges(retrieved_dir)
-    prior = open_dataset(prior_root, revision=revision)
-    recorded = (json.loads((retrieved_dir / "retrieval.json").read_text()).get("prior") or {}).get("files")
+    named, ranges = _manifest_ranges(retrieved_dir)
+    prior = open_dataset(named["root"], revision=named.get("revision"))
+    recorded = named.get("files")
     if recorded is not None and recorded != dataset_files_key(prior.root):
         # a warning, not a refusal: a copy of the prior (cp without -p) has other mtimes, same frames
         warn(
@@ -193,12 +193,14 @@ def _manifest_sets(retrieved_dir: Path) -> dict[str, TrainSet]:
     return {name: TrainSet(prior, rows) for name, rows in ranges.items()}
 
 
-def _manifest_ranges(retrieved_dir: Path) -> tuple[str, str | None, dict[str, pd.DataFrame]]:
-    """The prior (root, revision) a ``--no-copy`` retrieval names and each set's frame ranges."""
+def _manifest_ranges(retrieved_dir: Path) -> tuple[dict, dict[str, pd.DataFrame]]:
+    """The prior a ``--no-copy`` retrieval names (retrieval.json's ``prior``: root, revision, files)
+    and each set's frame ranges."""
     summary_file = retrieved_dir / "retrieval.json"
     try:
-        summary = json.loads(summary_file.read_text())
-        prior_root = summary["prior"]["root"]
+        named = json.loads(summary_file.read_text())["prior"]
+        if not isinstance(named["root"], str):
+            raise TypeError
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise DataError(
             f"{summary_file}: field 'prior.root' is missing (needed to read a --no-copy retrieval)"
@@ -214,7 +216,7 @@ def _manifest_ranges(retrieved_dir: Path) -> tuple[str, str | None, dict[str, pd
         if len(r):
             cols = ["episode_index", "from_frame", "to_frame"] + (["weight"] if "weight" in r.columns else [])
             ranges[name] = r[cols].reset_index(drop=True)
-    return prior_root, summary["prior"].get("revision"), ranges
+    return named, ranges
 
 
 def training_data_key(retrieved_dir: str | Path) -> str | None:
@@ -225,10 +227,9 @@ def training_data_key(retrieved_dir: str | Path) -> str | None:
     retrieved_dir = Path(retrieved_dir)
     if any((retrieved_dir / name / "meta" / "info.json").is_file() for name in ("d_lang", "d_rerank")):
         return None
-    prior_root, revision, ranges = _manifest_ranges(retrieved_dir)
-    return stable_hash(
-        str(Path(prior_root).resolve()), revision, {n: r.to_dict("list") for n, r in ranges.items()}
-    )
+    named, ranges = _manifest_ranges(retrieved_dir)
+    sets = {n: r.to_dict("list") for n, r in ranges.items()}
+    return stable_hash(str(Path(named["root"]).resolve()), named.get("revision"), sets)
 
 
 def work_dir_for(out: Path) -> Path:
