@@ -219,15 +219,35 @@ class RetrievalContext:
         return self.pool.language_episodes
 
 
+#: the ``RetrieveConfig`` fields each shared part of a retrieval reads; a method's ``reads`` is built
+#: from them, and retrieval.json ``parameters`` (and the subset card) record exactly those
+LANGUAGE_FIELDS = ("top_episodes", "min_similarity")
+BEHAVIOUR_FIELDS = (
+    "vae_latent",
+    "vae_kl_weight",
+    "vae_epochs",
+    "vae_hidden",
+    "vae_batch_size",
+    "vae_lr",
+    "vae_max_train_frames",
+    "seed",
+)
+VISION_FIELDS = ("vision", "seed")
+
+
 @runtime_checkable
 class RetrievalMethod(Protocol):
     """HSR and every baseline. ``decomposes``: whether the method reads the plan's subtasks;
     ``ranks_language``: whether it ranks episodes with the language stage (so its selection depends
-    on ``hsr_curate.retrieve.language.RULES``, which the bench's retrieval keys include)."""
+    on ``hsr_curate.retrieve.language.RULES``, which the bench's retrieval keys include);
+    ``reads(cfg)``: the config fields its selection depends on under ``cfg`` (so a card lists no
+    setting the method ignored)."""
 
     name: str
     decomposes: bool
     ranks_language: bool
+
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]: ...
 
     def select(self, ctx: RetrievalContext) -> Selection: ...
 

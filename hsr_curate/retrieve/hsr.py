@@ -13,8 +13,16 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from hsr_curate.config import RetrieveConfig
 from hsr_curate.errors import HsrError
-from hsr_curate.retrieve.base import SCORE_SAMPLE, RetrievalContext, Selection, score_sample
+from hsr_curate.retrieve.base import (
+    BEHAVIOUR_FIELDS,
+    LANGUAGE_FIELDS,
+    SCORE_SAMPLE,
+    RetrievalContext,
+    Selection,
+    score_sample,
+)
 from hsr_curate.retrieve.frames import episode_rows, frame_rows, keep_count, n_frames
 from hsr_curate.retrieve.language import language_stage
 
@@ -78,6 +86,11 @@ class HSR:
     decomposes = True
     ranks_language = True
 
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        gate = ("skill_gate",) if cfg.decompose else ()
+        rerank = ("keep_frames", *BEHAVIOUR_FIELDS) if cfg.rerank else ()
+        return ("decompose", *gate, *LANGUAGE_FIELDS, "rerank", *rerank)
+
     def select(self, ctx: RetrievalContext) -> Selection:
         lang, stats = language_rows(ctx, ctx.queries())
         parts, scores = [lang], None
@@ -88,6 +101,17 @@ class HSR:
             stats["features"] += "; rerank: behaviour VAE latent of (state, action)"
         stats.update(decompose=ctx.cfg.decompose, rerank=ctx.cfg.rerank)
         return Selection(pd.concat(parts, ignore_index=True), stats, scores)
+
+
+def budget_reads(cfg: RetrieveConfig, paper_rule: tuple[str, ...]) -> tuple[str, ...]:
+    """The fields :func:`baseline_budget` reads under ``cfg``, plus ``paper_rule`` (the method's
+    own selection setting) when the paper's rule applies."""
+    if cfg.budget_frames:
+        return ("budget", "budget_frames")
+    if cfg.budget == "paper":
+        return ("budget", *paper_rule)
+    gate = ("skill_gate",) if cfg.decompose else ()
+    return ("budget", "decompose", *gate, *LANGUAGE_FIELDS, "keep_frames")
 
 
 def baseline_budget(ctx: RetrievalContext) -> tuple[int | None, str]:

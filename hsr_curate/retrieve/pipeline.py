@@ -25,48 +25,16 @@ from hsr_curate.retrieve.inputs import (
 from hsr_curate.retrieve.methods import get_method
 from hsr_curate.retrieve.outputs import write_outputs
 
-PARAMETER_KEYS = (
-    "method",
-    "top_episodes",
-    "keep_frames",
-    "random_fraction",
-    "seed",
-    "decompose",
-    "rerank",
-    "vae_latent",
-    "vae_kl_weight",
-    "vae_epochs",
-    "vae_hidden",
-    "budget_frames",
-    "min_similarity",
-    "skill_gate",
-    "include_failures",
-)
-#: the settings only some methods read (recorded for those methods only)
-METHOD_PARAMETER_KEYS = {
-    "br": ("budget", "br_threshold"),
-    "iwr": ("budget", "iwr_fraction"),
-    "flow": ("budget", "flow_fraction", "vision"),
-    "strap": (
-        "budget",
-        "strap_top_k",
-        "strap_min_length",
-        "strap_stop_speed",
-        "strap_eef_dims",
-        "strap_features",
-    ),
-}
+#: what every method's retrieval depends on: the candidate pool's failure rule, and whether data was copied
+COMMON_FIELDS = ("include_failures", "no_copy")
 
 
 def method_parameters(cfg: RetrieveConfig) -> dict:
-    """The retrieval.json / card parameters of ``cfg.method``."""
-    out = {k: getattr(cfg, k) for k in PARAMETER_KEYS}
-    for k in METHOD_PARAMETER_KEYS.get(cfg.method, ()):
+    """The retrieval.json / card parameters of ``cfg.method``: the settings it read, no others."""
+    out: dict = {"method": cfg.method}
+    for k in dict.fromkeys((*get_method(cfg.method).reads(cfg), *COMMON_FIELDS)):
         v = getattr(cfg, k)
         out[k] = v.model_dump() if hasattr(v, "model_dump") else (list(v) if isinstance(v, tuple) else v)
-    if cfg.method == "strap" and cfg.strap_features == "images":
-        out["vision"] = cfg.vision.model_dump()
-    out["no_copy"] = cfg.no_copy
     return out
 
 
@@ -133,7 +101,8 @@ def retrieve(
             sel = method.select(ctx)
             per_query = sel.stats.get("per_query", [])
             # the gate as it ran: on only where some subtask was actually restricted to its skill
-            parameters["skill_gate"] = any(q.get("skill_gated") for q in per_query)
+            if "skill_gate" in parameters:
+                parameters["skill_gate"] = any(q.get("skill_gated") for q in per_query)
             rows = finish_rows(sel.rows, ctx, sel.stats.get("queries", []))
             t_select = time.perf_counter() - t0
             dest = tmp / slug(task) if all_tasks else tmp

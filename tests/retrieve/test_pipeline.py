@@ -346,12 +346,40 @@ def test_subset_cards_show_json_values_and_count_subtasks_from_one(synth, tmp_pa
     out = tmp_path / "cards"
     retrieve(synth["prior"], synth["target"], out, cfg=fast_cfg(rerank=False), plan=synth["plan"])
     card = (out / "d_lang" / "README.md").read_text()
-    assert "| `budget_frames` | `null` |" in card and "| `decompose` | `true` |" in card
+    assert "| `rerank` | `false` |" in card and "| `decompose` | `true` |" in card
     assert "None" not in card and "True" not in card
     assert "| 1 | open the drawer |" in card and "| 2 | pick up the red block |" in card
     summ = json.loads((out / "retrieval.json").read_text())
     if not summ["candidates"].get("success_key"):
         assert "| failed source episodes | unknown (no success flag) |" in card
+
+
+@pytest.mark.parametrize(
+    ("method", "extra", "listed", "not_listed"),
+    [
+        ("random", {}, {"random_fraction", "seed"}, {"vae_latent", "top_episodes", "keep_frames"}),
+        ("language", {}, {"top_episodes", "min_similarity"}, {"vae_latent", "keep_frames", "seed"}),
+        ("br", {}, {"budget", "br_threshold", "vae_lr"}, {"top_episodes", "keep_frames", "decompose"}),
+        ("br", {"budget": "rerank"}, {"budget", "keep_frames", "top_episodes"}, {"br_threshold"}),
+        ("hsr", {}, {"decompose", "keep_frames", "vae_epochs"}, {"random_fraction", "budget"}),
+        ("hsr", {"rerank": False}, {"decompose", "top_episodes"}, {"keep_frames", "vae_epochs"}),
+    ],
+)
+def test_parameters_are_the_settings_the_method_read(synth, tmp_path, method, extra, listed, not_listed):
+    """retrieval.json ``parameters`` and the subset card list what the method's selection depended
+    on, not every retrieve setting: a random subset's card does not list the VAE's."""
+    out = tmp_path / "p"
+    retrieve(synth["prior"], synth["target"], out, cfg=fast_cfg(method=method, **extra), plan=synth["plan"])
+    summ = json.loads((out / "retrieval.json").read_text())
+    params = summ["parameters"]
+    assert params["method"] == method and {"include_failures", "no_copy"} <= set(params)
+    assert listed <= set(params), listed - set(params)
+    assert not (not_listed & set(params)), not_listed & set(params)
+    card = (out / summ["stages"][summ["final_stage"]]["dir"] / "README.md").read_text()
+    for k in params:
+        assert f"| `{k}` |" in card
+    for k in not_listed:
+        assert f"| `{k}` |" not in card
 
 
 def test_a_plan_refuses_skills_reclustered_since_it_was_made(tmp_path):

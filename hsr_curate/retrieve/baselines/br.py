@@ -9,9 +9,16 @@ or ``budget_frames``) it keeps the top-N frames by s instead. Both are exact sha
 
 from __future__ import annotations
 
-from hsr_curate.retrieve.base import SCORE_SAMPLE, RetrievalContext, Selection, score_sample
+from hsr_curate.config import RetrieveConfig
+from hsr_curate.retrieve.base import (
+    BEHAVIOUR_FIELDS,
+    SCORE_SAMPLE,
+    RetrievalContext,
+    Selection,
+    score_sample,
+)
 from hsr_curate.retrieve.frames import frame_rows
-from hsr_curate.retrieve.hsr import baseline_budget
+from hsr_curate.retrieve.hsr import baseline_budget, budget_reads
 
 BEHAVIOUR_FEATURES = "behaviour VAE latent of (state, action)"
 
@@ -20,6 +27,9 @@ class BehaviorRetrieval:
     name = "br"
     decomposes = False
     ranks_language = False
+
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        return (*budget_reads(cfg, ("br_threshold",)), *BEHAVIOUR_FIELDS)
 
     def select(self, ctx: RetrievalContext) -> Selection:
         budget, basis = baseline_budget(ctx)

@@ -11,15 +11,19 @@ FR's flow-prediction auxiliary loss belongs to its policy, not its retrieval, an
 
 from __future__ import annotations
 
-from hsr_curate.retrieve.base import RetrievalContext, Selection
+from hsr_curate.config import RetrieveConfig
+from hsr_curate.retrieve.base import VISION_FIELDS, RetrievalContext, Selection
 from hsr_curate.retrieve.frames import frame_rows
-from hsr_curate.retrieve.hsr import fraction_budget
+from hsr_curate.retrieve.hsr import budget_reads, fraction_budget
 
 
 class FlowRetrieval:
     name = "flow"
     decomposes = False
     ranks_language = False
+
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        return (*budget_reads(cfg, ("flow_fraction",)), *VISION_FIELDS)
 
     def select(self, ctx: RetrievalContext) -> Selection:
         v = ctx.vision("flow")

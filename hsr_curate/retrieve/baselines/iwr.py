@@ -14,10 +14,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import logsumexp
 
-from hsr_curate.retrieve.base import RetrievalContext, Selection
+from hsr_curate.config import RetrieveConfig
+from hsr_curate.retrieve.base import BEHAVIOUR_FIELDS, RetrievalContext, Selection
 from hsr_curate.retrieve.baselines.br import BEHAVIOUR_FEATURES
 from hsr_curate.retrieve.frames import frame_rows, top_k
-from hsr_curate.retrieve.hsr import fraction_budget
+from hsr_curate.retrieve.hsr import budget_reads, fraction_budget
 
 PRIOR_KDE_POINTS = 8192
 BLOCK = 16384
@@ -53,6 +54,9 @@ class ImportanceWeightedRetrieval:
     name = "iwr"
     decomposes = False
     ranks_language = False
+
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        return (*budget_reads(cfg, ("iwr_fraction",)), *BEHAVIOUR_FIELDS)  # seed: the KDE sample too
 
     def select(self, ctx: RetrievalContext) -> Selection:
         budget, basis = fraction_budget(ctx, ctx.cfg.iwr_fraction)

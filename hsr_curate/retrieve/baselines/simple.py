@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hsr_curate.retrieve.base import RetrievalContext, Selection
+from hsr_curate.config import RetrieveConfig
+from hsr_curate.retrieve.base import LANGUAGE_FIELDS, RetrievalContext, Selection
 from hsr_curate.retrieve.frames import episode_rows, resolve_count
 from hsr_curate.retrieve.hsr import language_rows
 
@@ -19,6 +20,9 @@ class RandomEpisodes:
     name = "random"
     decomposes = False
     ranks_language = False
+
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        return ("random_fraction", "seed")
 
     def select(self, ctx: RetrievalContext) -> Selection:
         eps = ctx.prior_episodes
@@ -38,6 +42,9 @@ class AllEpisodes:
     decomposes = False
     ranks_language = False
 
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        return ()
+
     def select(self, ctx: RetrievalContext) -> Selection:
         return Selection(episode_rows(ctx.prior_episodes, "all"), {"features": "none (every episode)"})
 
@@ -46,6 +53,9 @@ class LanguageOnly:
     name = "language"
     decomposes = False
     ranks_language = True
+
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        return LANGUAGE_FIELDS
 
     def select(self, ctx: RetrievalContext) -> Selection:
         rows, stats = language_rows(ctx, [ctx.demos.task])

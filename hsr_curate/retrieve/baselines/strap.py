@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from hsr_curate.retrieve.base import RetrievalContext, Selection
+from hsr_curate.config import RetrieveConfig
+from hsr_curate.retrieve.base import BEHAVIOUR_FIELDS, VISION_FIELDS, RetrievalContext, Selection
 from hsr_curate.retrieve.baselines.br import BEHAVIOUR_FEATURES
 from hsr_curate.retrieve.frames import frame_rows
-from hsr_curate.retrieve.hsr import baseline_budget
+from hsr_curate.retrieve.hsr import baseline_budget, budget_reads
 
 BLOCK_CELLS = 1 << 22  # episodes × frames per DTW block (bounds the [E, L] cost buffers)
 
@@ -127,6 +128,11 @@ class STRAP:
     name = "strap"
     decomposes = False
     ranks_language = False
+
+    def reads(self, cfg: RetrieveConfig) -> tuple[str, ...]:
+        features = VISION_FIELDS if cfg.strap_features == "images" else BEHAVIOUR_FIELDS
+        segments = ("strap_eef_dims", "strap_stop_speed", "strap_min_length", "strap_features")
+        return (*budget_reads(cfg, ("strap_top_k",)), *segments, *features)
 
     def select(self, ctx: RetrievalContext) -> Selection:
         cfg = ctx.cfg
