@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import typing
 from pathlib import Path
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -55,6 +55,9 @@ class StageConfig(BaseModel):
 
     #: name of this stage's section in a YAML file
     section: str = Field(default="", exclude=True, repr=False)
+    #: whether this stage reads only its own section / fields of a config file: a stage that builds
+    #: the other stages' configs itself (bench) would otherwise silently ignore their sections
+    reads_only_own_keys: ClassVar[bool] = False
 
 
 def config_default(cls: type[StageConfig], name: str) -> Any:
@@ -489,6 +492,8 @@ class BenchConfig(StageConfig):
     sizes left at None take the train stage's defaults for ``obs`` (one place: ``TrainConfig``).
     """
 
+    reads_only_own_keys: ClassVar[bool] = True
+
     section: str = Field(default="bench", exclude=True, repr=False)
     suite: str = Field(default="targets", description="Target suite.")
     tasks: list[str] | None = Field(
@@ -643,17 +648,40 @@ def _stage_classes() -> list[type[StageConfig]]:
     return out
 
 
-def _check_top_level(data: dict[str, Any], path: Path) -> None:
-    """Every top-level key of a YAML file is a stage section or a field of some stage config (a flat
-    file may be shared by several stages, each taking its own keys); anything else is a typo."""
-    classes = _stage_classes()
-    sections = {config_default(c, "section") for c in classes} - {""}
+def _check_top_level(data: dict[str, Any], path: Path, cls: type[StageConfig]) -> None:
+    """A config file is either flat (every key a field of some stage: a flat file may be shared by
+    several stages, each taking its own keys) or sectioned (every key a stage section holding a
+    mapping). Anything else would be ignored somewhere, so it is an error naming the file and key:
+    a typo, a nested field (``grid``) at top level, a section that is not a mapping, flat keys beside
+    sections (the stage with a section would drop them), or, for ``cls.reads_only_own_keys``,
+    another stage's settings."""
+    classes = [c for c in _stage_classes() if config_default(c, "section")]  # nested ones: no section
+    sections = {config_default(c, "section") for c in classes}
     fields = set().union(*(c.model_fields for c in classes)) - {"section"}
     for key in data:
         if key not in sections and key not in fields:
             raise ConfigError(
                 f"{path}: unknown key '{key}' (neither a stage section ({', '.join(sorted(sections))}) "
                 "nor a field of any stage config)"
+            )
+        if key in sections and data[key] is not None and not isinstance(data[key], dict):
+            raise ConfigError(
+                f"{path}: section '{key}' must be a mapping of its settings (got {type(data[key]).__name__})"
+            )
+    flat, sectioned = [k for k in data if k not in sections], [k for k in data if k in sections]
+    if flat and sectioned:
+        raise ConfigError(
+            f"{path}: top-level key '{flat[0]}' beside section(s) {', '.join(sectioned)}: a stage with "
+            "a section reads only that section, so it would ignore the key; put every setting under "
+            "its stage's section"
+        )
+    own = config_default(cls, "section")
+    if cls.reads_only_own_keys:
+        other = next((k for k in data if k != own and k not in cls.model_fields), None)
+        if other is not None:
+            raise ConfigError(
+                f"{path}: '{other}' is not read by {own}: it builds every stage's config from its "
+                f"preset and its own settings (section '{own}'; see its --help), so remove the key"
             )
 
 
@@ -703,10 +731,10 @@ def resolve[C: StageConfig](
     where, prefix = "flags", ""
     if config_file is not None:
         data = _read_yaml(Path(config_file))
-        _check_top_level(data, Path(config_file))
+        _check_top_level(data, Path(config_file), cls)
         section = cls.model_fields["section"].default
-        if section and isinstance(data.get(section), dict):
-            data, prefix = data[section], section + "."
+        if section and section in data:
+            data, prefix = data[section] or {}, section + "."
         else:
             known = set(cls.model_fields) - {"section"}
             data = {k: v for k, v in data.items() if k in known}

@@ -160,3 +160,39 @@ def test_cluster_cli_names_the_config_file_before_reading_the_prior(tmp_path: Pa
     f.write_text("cluster: {k: -1}\n")
     r = invoke("cluster", str(tmp_path / "no-prior"), "--out", str(tmp_path / "s"), "--config", str(f))
     assert r.exit_code == 2 and r.stderr.strip() == f"error: {f}: cluster.k: must be at least 1 (got -1)"
+
+
+@pytest.mark.parametrize(
+    ("text", "cls", "message"),
+    [
+        # a field of a nested model (retrieve.vision.grid) at top level: no stage reads it there
+        ("grid: 8\n", C.RetrieveConfig, "unknown key 'grid'"),
+        ("shard_frames: 5\n", C.ClusterConfig, "unknown key 'shard_frames'"),
+        # a section that is not a mapping would be dropped
+        ("train: [1, 2]\n", C.TrainConfig, "section 'train' must be a mapping"),
+        ("cluster: 5\n", C.TrainConfig, "section 'cluster' must be a mapping"),
+        # flat keys beside sections: the train stage would read only its section and drop seed
+        ("seed: 3\ntrain:\n  lr: 0.01\n", C.TrainConfig, r"top-level key 'seed' beside section\(s\) train"),
+        ("seed: 3\ntrain:\n  lr: 0.01\n", C.ClusterConfig, r"top-level key 'seed' beside section\(s\) train"),
+        # bench builds every stage's config itself: another stage's section would be ignored
+        ("bench:\n  episodes: 7\ntrain:\n  lr: 9.0\n", C.BenchConfig, "'train' is not read by bench"),
+        ("k: 3\n", C.BenchConfig, "'k' is not read by bench"),
+    ],
+)
+def test_a_config_key_no_stage_would_read_is_an_error(tmp_path: Path, text: str, cls, message: str):
+    """Every key of a config file reaches a stage, or the file is refused naming the key: before,
+    each of these loaded (exit 0) and the key was silently ignored."""
+    f = tmp_path / "run.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=message) as e:
+        C.resolve(cls, config_file=f)
+    assert str(e.value).startswith(f"{f}: ") and "\n" not in str(e.value)
+
+
+def test_an_empty_section_is_the_stage_defaults(tmp_path: Path):
+    f = tmp_path / "run.yaml"
+    f.write_text("train:\ncluster:\n  k: 4\n")
+    assert C.resolve(C.TrainConfig, config_file=f) == C.TrainConfig()
+    assert C.resolve(C.ClusterConfig, config_file=f).k == 4
+    f.write_text("bench:\n  episodes: 7\n")
+    assert C.resolve(C.BenchConfig, config_file=f).episodes == 7

@@ -66,6 +66,10 @@ PRESETS: dict[str, dict[str, str | list[str]]] = {
 }
 #: canonical names whose preset keys may be absent from a dataset (see the module docstring)
 SOFT = ("instruction", "success")
+#: the canonical names a mapping may set (besides ``images.<camera>``); the ones that may list
+#: several keys (concatenated features, or instruction variants)
+CANONICAL = ("state", "action", "environment_state", "instruction", "success")
+MULTI_KEY = ("state", "action", "environment_state", "instruction")
 TEXT_DTYPES = ("string", "str")
 
 
@@ -189,6 +193,24 @@ def _is_text(ft: dict) -> bool:
     return ft.get("dtype") in TEXT_DTYPES
 
 
+def check_mapping(data: dict, where: str) -> None:
+    """A user's mapping names only canonical names, each with a key or (where allowed) a list of
+    keys: a misspelt name (``sucess``) would otherwise be ignored, and the run would go on with no
+    success filter or with instructions from ``task``, without a word."""
+    for name, value in data.items():
+        name = str(name)
+        if name not in CANONICAL and not (name.startswith("images.") and len(name) > len("images.")):
+            raise ConfigError(
+                f"{where}: unknown canonical name '{name}' (a mapping sets {', '.join(CANONICAL)} "
+                "or images.<camera>, each to a dataset key)"
+            )
+        many = isinstance(value, list) and name in MULTI_KEY
+        keys = value if many else [value]
+        if not keys or not all(isinstance(k, str) and k.strip() for k in keys):
+            kind = "a dataset key or a list of keys" if name in MULTI_KEY else "one dataset key"
+            raise ConfigError(f"{where}: '{name}' must be {kind} (got {value!r})")
+
+
 def load_mapping(
     spec: str | dict | FeatureMapping | None, features: dict[str, dict] | None = None
 ) -> FeatureMapping:
@@ -200,6 +222,7 @@ def load_mapping(
     if isinstance(spec, FeatureMapping):
         return spec
     if isinstance(spec, dict):
+        check_mapping(spec, "mapping")
         return FeatureMapping("custom", dict(spec), frozenset(k for k in spec if k in SOFT))
     if spec is None:
         if features is not None:
@@ -216,6 +239,7 @@ def load_mapping(
         data = load_yaml_file(p, what="feature mapping")
         if not isinstance(data, dict):
             raise ConfigError(f"{p}: a feature mapping must be a mapping of canonical name -> key")
+        check_mapping(data, str(p))
         return FeatureMapping(p.stem, data, frozenset(k for k in data if k in SOFT))
     raise ConfigError(f"unknown feature mapping '{spec}' (presets: {', '.join(PRESETS)}, or a YAML file)")
 

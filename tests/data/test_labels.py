@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
+import yaml
 
 from hsr_curate.data import open_dataset
 from hsr_curate.data.mapping import PRESETS, FeatureMapping, load_mapping, split_keys
@@ -74,3 +77,30 @@ def test_labels_of_a_libero_layout_dataset(img_root):
     assert lab.table["variants"].map(len).eq(1).all() and lab.table["success"].all()
     assert lab.counts()["failed"] is None and lab.counts()["without_instruction"] == 0
     assert [v[0] for v in lab.table["variants"]] == src.episodes["task"].tolist()
+
+
+OK = "state: observation.state\naction: action\n"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        # misspelt names: before, the mapping loaded and the run had no success filter / used `task`
+        (OK + "sucess: is_episode_successful\n", "unknown canonical name 'sucess'"),
+        (OK + "instuction: language_instruction\n", "unknown canonical name 'instuction'"),
+        (OK + "images.: observation.images.front\n", "unknown canonical name 'images.'"),
+        ("state: observation.state\naction: 7\n", "'action' must be a dataset key or a list of keys (got 7)"),
+        (OK + "success: [a, b]\n", "'success' must be one dataset key"),
+        ("state: []\naction: action\n", "'state' must be a dataset key or a list of keys"),
+    ],
+)  # fmt: skip
+def test_a_mapping_names_only_canonical_names_with_keys(tmp_path, text, message):
+    f = tmp_path / "my_mapping.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=re.escape(message)) as e:
+        load_mapping(str(f))
+    assert str(e.value).startswith(f"{f}: ") and "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match=re.escape(message)):  # the same rule for a dict (Python API)
+        load_mapping(yaml.safe_load(text))
+    ok = load_mapping({"state": ["a", "b"], "action": "action", "images.front": "cam", "success": "ok"})
+    assert ok.get("state") == ["a", "b"] and ok.image_names == ["images.front"]
