@@ -192,6 +192,9 @@ def _train(
         action_dim=frames.action.shape[1],
         cameras=frames.cameras,
         text_dim=int(text.shape[1]),
+        image_size=policy.image_size,
+        encoder=policy.encoder,
+        coord_conv=policy.coord_conv,
         chunk=policy.chunk,
         hidden=policy.hidden,
         layers=policy.layers,
@@ -201,7 +204,13 @@ def _train(
     )
     pool = Pool(frames, norm, text, bcfg.chunk)
     opts = FitOptions(
-        batch_size=cfg.batch_size, lr=policy.lr, seed=cfg.seed, save_every=max(1, cfg.steps // 4)
+        batch_size=cfg.batch_size,
+        lr=policy.lr,
+        seed=cfg.seed,
+        augment=policy.augment,
+        shift_pad=policy.shift_pad,
+        state_noise=policy.state_noise,
+        save_every=max(1, cfg.steps // 4),
     )
     with progress() as bar:
         task = bar.add_task("score: train on the prior's train split", total=cfg.steps, status="")
@@ -291,6 +300,7 @@ def run_score(
     frames = load_frames(
         src,
         episodes=sorted(skill_of),
+        image_size=TrainConfig(obs=cfg.obs).image_size,
         use_images=cfg.use_images and not lowdim,
         state_names=("state", "environment_state") if lowdim else ("state",),
     )

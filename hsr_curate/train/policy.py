@@ -11,8 +11,9 @@ Two observation kinds (``BundledConfig.obs``):
 
 * ``image`` (the GPU path): cameras + state, the encoders below;
 * ``lowdim`` (the CPU path): state + privileged object state (``observation.environment_state``)
-  + the projected instruction embedding through a 2-layer MLP. ~100x cheaper per sample than the
-  two-camera image model, which is what lets the paper's full protocol run on two CPU cores.
+  + the projected instruction embedding through an MLP (``layers`` hidden layers; train's lowdim
+  default is 3). ~100x cheaper per sample than the two-camera image model, which is what lets the
+  paper's full protocol run on two CPU cores.
 
 Two image encoders (``BundledConfig.encoder``):
 
@@ -50,7 +51,12 @@ DEFAULT_CHANNELS: dict[str, tuple[int, ...]] = {"film": (32, 64, 64), "spatial_s
 
 @dataclass
 class BundledConfig:
-    """Architecture and execution settings, stored in ``policy.json``."""
+    """Architecture and execution settings, stored in ``policy.json``.
+
+    The defaults here are the checkpoint format's: what a ``policy.json`` without the key means
+    (older checkpoints), so they stay literals. New runs set every field from ``TrainConfig``
+    (``train`` and ``score`` both), whose defaults are the ones a user changes.
+    """
 
     state_dim: int
     action_dim: int
@@ -221,7 +227,7 @@ def build_model(cfg: BundledConfig):
 
 
 def _build_lowdim(cfg: BundledConfig):
-    """State (+ environment state) and the projected instruction through a 2-layer MLP."""
+    """State (+ environment state) and the projected instruction through ``layers`` hidden layers."""
     import torch
     from torch import nn
 

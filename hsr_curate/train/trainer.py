@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hsr_curate.config import TrainConfig, config_default
 from hsr_curate.fsutil import atomic_dir
 from hsr_curate.train.data import FrameData
 from hsr_curate.train.policy import BundledConfig, Normalizer, build_model, chunk_loss, save_checkpoint
@@ -40,14 +41,16 @@ class Phase:
 
 @dataclass
 class FitOptions:
-    batch_size: int = 64
-    lr: float = 3e-4
+    """How ``fit`` trains; the settings a user can change default to ``TrainConfig``'s (one place)."""
+
+    batch_size: int = config_default(TrainConfig, "batch_size")
+    lr: float = config_default(TrainConfig, "lr")
     weight_decay: float = 1e-4
-    seed: int = 0
-    augment: bool = True
-    shift_pad: int = 4  # random-shift range in pixels (each side)
-    state_noise: float = 0.0  # std of Gaussian noise on the normalised state during training
-    save_every: int = 500
+    seed: int = config_default(TrainConfig, "seed")
+    augment: bool = config_default(TrainConfig, "augment")
+    shift_pad: int = config_default(TrainConfig, "shift_pad")  # random-shift pixels (each side)
+    state_noise: float = config_default(TrainConfig, "state_noise")  # std on the normalised state
+    save_every: int = config_default(TrainConfig, "save_every")
     loss: str = "l1"
     log_every: int = 50
 

@@ -89,3 +89,33 @@ def test_kde_and_importance_weights():
     target = rng.normal(size=(100, 2)) * 0.2 + 2.0
     logw = log_importance_weights(np.array([[2.0, 2.0], [-2.0, -2.0]]), target, prior)
     assert logw[0] > logw[1]
+
+
+def test_the_baseline_defaults_in_docs_are_the_configs():
+    """docs/BASELINES.md lists each baseline's defaults as ``name=value``; each one that is a
+    RetrieveConfig or VisionConfig field must be that field's default (the flow VAE's epochs had
+    drifted: the docs said 10, the config trains 5)."""
+    import re
+    from pathlib import Path
+
+    import yaml
+
+    from hsr_curate.config import RetrieveConfig, VisionConfig, config_default
+
+    text = (Path(__file__).parents[2] / "docs" / "BASELINES.md").read_text()
+    blocks = re.findall(r"\*\*Defaults:\*\*(.*?)(?:\n\n|\n- \*\*|\n#)", text, flags=re.S)
+    checked = 0
+    for block in blocks:
+        for name, value in re.findall(r"`([a-z_]+)=([^`]+)`", block):
+            cls = RetrieveConfig if name in RetrieveConfig.model_fields else VisionConfig
+            if name not in cls.model_fields:
+                continue
+            default = config_default(cls, name)
+            doc = yaml.safe_load(value) if value != "None" else None
+            if isinstance(doc, str) and re.fullmatch(r"[0-9.]+e-?[0-9]+", doc):  # YAML 1.1: 1e-4 is a str
+                doc = float(doc)
+            if isinstance(default, tuple):
+                default = list(default)
+            assert doc == default, f"docs/BASELINES.md: {name}={value}, config default {default!r}"
+            checked += 1
+    assert checked >= 15, checked

@@ -222,3 +222,39 @@ def test_score_verb_json(scored_prior, tmp_path, monkeypatch):
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["out"] == str(tmp_path / "mine")
     assert not (tmp_path / "skills" / "score.json").exists()
+
+
+def test_the_scoring_policy_is_the_train_stage_policy_for_its_inputs(tmp_path, monkeypatch):
+    """score trains "the train stage's policy for these inputs": every policy and fit setting comes
+    from ``TrainConfig`` (its cache key hashes it), so a changed TrainConfig default (image size,
+    encoder, augmentation) changes what score trains, not only its key."""
+    from typing import Literal
+
+    import hsr_curate.skills.confidence as conf
+    import hsr_curate.train.trainer as trainer
+    from hsr_curate.config import ScoreConfig, TrainConfig
+    from hsr_curate.data import make_synthetic_dataset
+
+    class Other(TrainConfig):  # other defaults than the shipped ones
+        image_size: int = 24
+        encoder: Literal["film", "spatial_softmax"] = "spatial_softmax"
+        shift_pad: int = 2
+        state_noise: float = 0.05
+
+    monkeypatch.setattr(conf, "TrainConfig", Other)
+    monkeypatch.setenv("HSR_CURATE_CACHE", str(tmp_path / "cache"))
+    seen = {}
+    real_fit = trainer.fit
+
+    def fit(pool, phases, bcfg, norm, opts, *a, **kw):
+        seen.update(bcfg=bcfg, opts=opts, frames=pool)
+        return real_fit(pool, phases, bcfg, norm, opts, *a, **kw)
+
+    monkeypatch.setattr(trainer, "fit", fit)
+    prior = make_synthetic_dataset(tmp_path / "prior", n_episodes=7, length=8, tasks=TASKS)
+    conf.run_score(
+        prior, _skills_dir(tmp_path / "skills"), ScoreConfig(steps=2, batch_size=4), show_progress=False
+    )
+    b, o = seen["bcfg"], seen["opts"]
+    assert (b.image_size, b.encoder) == (24, "spatial_softmax")
+    assert (o.shift_pad, o.state_noise) == (2, 0.05)
