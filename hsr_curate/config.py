@@ -58,6 +58,9 @@ class StageConfig(BaseModel):
     #: whether this stage reads only its own section / fields of a config file: a stage that builds
     #: the other stages' configs itself (bench) would otherwise silently ignore their sections
     reads_only_own_keys: ClassVar[bool] = False
+    #: per ``obs`` kind, the defaults that replace the fields' own when ``obs`` is that kind (and the
+    #: field is not set); ``--help`` prints them beside each field's default
+    obs_defaults: ClassVar[dict[str, dict[str, Any]]] = {}
 
 
 def config_default(cls: type[StageConfig], name: str) -> Any:
@@ -141,7 +144,8 @@ LOWDIM_TRAIN_DEFAULTS: dict[str, Any] = {
     "finetune_steps": 2000,
     "use_images": False,
 }
-LOWDIM_SCORE_DEFAULTS: dict[str, Any] = {"batch_size": 256, "steps": 2000, "use_images": False}
+#: the scoring policy is the train stage's (its steps default is the same for both inputs)
+LOWDIM_SCORE_DEFAULTS: dict[str, Any] = {k: LOWDIM_TRAIN_DEFAULTS[k] for k in ("batch_size", "use_images")}
 
 
 def _obs_defaults(data: Any, table: dict[str, Any]) -> Any:
@@ -152,6 +156,8 @@ def _obs_defaults(data: Any, table: dict[str, Any]) -> Any:
 
 
 class ScoreConfig(StageConfig):
+    obs_defaults: ClassVar[dict[str, dict[str, Any]]] = {"lowdim": LOWDIM_SCORE_DEFAULTS}
+
     section: str = Field(default="score", exclude=True, repr=False)
     val_fraction: float = Field(
         default=PAPER_VAL_FRACTION, gt=0, lt=1, description="Held-out share of each skill's episodes."
@@ -167,8 +173,8 @@ class ScoreConfig(StageConfig):
         description="Scoring policy inputs: image or lowdim (object state; its own defaults apply).",
     )
     # added by score (additive): the finetune's batch size and image use
-    batch_size: int = Field(default=64, ge=1, description="Batch size (lowdim: 256).")
-    use_images: bool = Field(default=True, description="Feed camera images (lowdim: off).")
+    batch_size: int = Field(default=64, ge=1, description="Batch size.")
+    use_images: bool = Field(default=True, description="Feed camera images.")
     include_failures: bool = Field(
         default=False, description="Train and validate on episodes whose success flag is false too."
     )
@@ -177,7 +183,7 @@ class ScoreConfig(StageConfig):
     @model_validator(mode="before")
     @classmethod
     def _lowdim(cls, data: Any) -> Any:
-        return _obs_defaults(data, LOWDIM_SCORE_DEFAULTS)
+        return _obs_defaults(data, cls.obs_defaults["lowdim"])
 
 
 class PlanConfig(StageConfig):
@@ -318,6 +324,8 @@ class RetrieveConfig(StageConfig):
 
 
 class TrainConfig(StageConfig):
+    obs_defaults: ClassVar[dict[str, dict[str, Any]]] = {"lowdim": LOWDIM_TRAIN_DEFAULTS}
+
     section: str = Field(default="train", exclude=True, repr=False)
     mode: Literal["two-stage", "cotrain", "bc"] = Field(
         default="two-stage", description="two-stage, cotrain or bc."
@@ -330,24 +338,18 @@ class TrainConfig(StageConfig):
         description="Bundled policy inputs: image (cameras + state; the GPU path) or lowdim "
         "(state + observation.environment_state; fast on a CPU; its own defaults apply).",
     )
-    pretrain_steps: int = Field(
-        default=1500, ge=0, description="Steps of stage 1 (and part of the total; lowdim: 2000)."
-    )
-    finetune_steps: int = Field(
-        default=1500, ge=0, description="Steps of stage 2 (and part of the total; lowdim: 2000)."
-    )
-    batch_size: int = Field(default=64, ge=1, description="Batch size (lowdim: 256).")
-    lr: float = Field(default=3e-4, gt=0, description="Learning rate (lowdim: 3e-3).")
-    chunk: int = Field(default=10, ge=1, description="Actions predicted per step (lowdim: 8).")
+    pretrain_steps: int = Field(default=1500, ge=0, description="Steps of stage 1 (and part of the total).")
+    finetune_steps: int = Field(default=1500, ge=0, description="Steps of stage 2 (and part of the total).")
+    batch_size: int = Field(default=64, ge=1, description="Batch size.")
+    lr: float = Field(default=3e-4, gt=0, description="Learning rate.")
+    chunk: int = Field(default=10, ge=1, description="Actions predicted per step.")
     hidden: int = Field(
         default=256, ge=8, description="Width of the bundled policy's MLP head (new runs only)."
     )
     layer_norm: bool = Field(
         default=False, description="lowdim: LayerNorm after each hidden layer (new runs only)."
     )
-    layers: int = Field(
-        default=2, ge=1, description="lowdim: hidden layers of the MLP (lowdim default 3; new runs only)."
-    )
+    layers: int = Field(default=2, ge=1, description="lowdim: hidden layers of the MLP (new runs only).")
     target_ratio: float = Field(
         default=0.5, ge=0, le=1, description="Share of each batch drawn from the target."
     )
@@ -406,7 +408,7 @@ class TrainConfig(StageConfig):
     @model_validator(mode="before")
     @classmethod
     def _lowdim(cls, data: Any) -> Any:
-        return _obs_defaults(data, LOWDIM_TRAIN_DEFAULTS)
+        return _obs_defaults(data, cls.obs_defaults["lowdim"])
 
 
 CameraSet = Literal["both", "image", "none"]

@@ -111,7 +111,13 @@ def test_each_default_lives_once():
     assert inspect.signature(language_stage).parameters["min_similarity"].default == r.min_similarity
     # the bench's score steps: None means the score stage's own default for the policy's inputs
     assert C.BenchConfig().score_steps is None
-    assert C.ScoreConfig(obs="lowdim").steps == C.LOWDIM_SCORE_DEFAULTS["steps"]
+    assert C.ScoreConfig(obs="lowdim").steps == C.ScoreConfig().steps  # one steps default for both
+    from hsr_curate.train.trainer import FitOptions
+
+    t, o = C.TrainConfig(), FitOptions()
+    assert (o.batch_size, o.lr, o.seed, o.augment, o.shift_pad, o.state_noise, o.save_every) == (
+        t.batch_size, t.lr, t.seed, t.augment, t.shift_pad, t.state_noise, t.save_every
+    )  # fmt: skip
 
 
 def test_yaml_syntax_error_is_one_line_with_line_and_column(tmp_path: Path):

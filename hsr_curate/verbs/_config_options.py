@@ -108,8 +108,9 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _flag_for(key: str, field: Any, flag: str) -> ConfigFlag:
-    """How ``field`` (a pydantic FieldInfo) is given on the command line."""
+def _flag_for(key: str, field: Any, flag: str, obs_defaults: dict[str, Any] | None = None) -> ConfigFlag:
+    """How ``field`` (a pydantic FieldInfo) is given on the command line; ``obs_defaults``: the
+    field's default per ``obs`` kind where it has its own (``StageConfig.obs_defaults``)."""
     tp = _strip_none(field.annotation)
     origin = typing.get_origin(tp)
     text = (field.description or "").strip()
@@ -138,7 +139,8 @@ def _flag_for(key: str, field: Any, flag: str) -> ConfigFlag:
         raise TypeError(f"{key}: no command-line form for {field.annotation!r}")
     default = field.get_default(call_default_factory=True)
     if default is not None and default != {} and default != []:
-        text += f" Default: {_fmt(default)}."
+        text += f" Default: {_fmt(default)}"
+        text += "".join(f" ({kind}: {_fmt(v)})" for kind, v in (obs_defaults or {}).items()) + "."
     param = "cfg__" + key.replace(".", "__")
     return ConfigFlag(key, flag, param, annotation, text.strip(), convert, negative)
 
@@ -168,7 +170,8 @@ def config_flags(
                 continue
             names = flags.get(key, "--" + key.replace(".", "-").replace("_", "-"))
             first, *more = (names,) if isinstance(names, str) else names
-            spec = _flag_for(key, field, first)
+            by_obs = {kind: t[key] for kind, t in cls.obs_defaults.items() if key in t}
+            spec = _flag_for(key, field, first, by_obs)
             if more and spec.negative:
                 raise TypeError(f"{key}: a bool flag takes no alias")
             out.append(dataclasses.replace(spec, aliases=tuple(more)))

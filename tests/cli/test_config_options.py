@@ -257,3 +257,18 @@ def test_a_flag_may_have_aliases_and_encode_takes_retrieves_vae_spellings():
     encode = typer.main.get_command(app).commands["encode"]
     opts = {o for p in encode.params for o in p.opts}
     assert {"--epochs", "--vae-epochs", "--latent", "--vae-latent"} <= opts
+
+
+@pytest.mark.parametrize("cls", [C.TrainConfig, C.ScoreConfig])
+def test_help_prints_each_lowdim_default_from_the_one_table(cls):
+    """The lowdim defaults live in one table (``obs_defaults``); each flag's help prints its
+    default there beside the field's, instead of prose that restated it (``--layers`` printed
+    ``Default: 2``, which never applies: lowdim, the only kind it affects, uses 3)."""
+    from hsr_curate.verbs._config_options import _fmt, config_flags
+
+    table = cls.obs_defaults["lowdim"]
+    helps = {f.key: f.help for f in config_flags(cls)}
+    assert table and set(table) <= set(helps)
+    for key, value in table.items():
+        assert f"(lowdim: {_fmt(value)})." in helps[key], (key, helps[key])
+    assert cls(obs="lowdim").model_dump(include=set(table)) == table  # and that table is what applies
