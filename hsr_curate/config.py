@@ -531,7 +531,8 @@ class BenchConfig(StageConfig):
         description="Camera features of generated data: both, image or none.",
     )
     obs: ObsKind = Field(
-        default="image", description="Policy inputs: image (cameras) or lowdim (state + object state)."
+        default=config_default(TrainConfig, "obs"),
+        description="Policy inputs: image (cameras) or lowdim (state + object state).",
     )
     data_seed: int = Field(default=DEFAULT_SEED, description="Seed of the generated data and of retrieval.")
     workers: int = Field(
@@ -563,10 +564,11 @@ class BenchConfig(StageConfig):
         default=None, description="Retrieved frames beside the target: auto, target or own (see train)."
     )
     encoder: Literal["film", "spatial_softmax"] = Field(
-        default="film", description="Bundled policy image encoder: film | spatial_softmax."
+        default=config_default(TrainConfig, "encoder"),
+        description="Bundled policy image encoder: film | spatial_softmax.",
     )
     planner: Literal["openai", "local", "rules"] = Field(
-        default="rules", description="rules | openai | local"
+        default=config_default(PlanConfig, "planner"), description="rules | openai | local"
     )
     ablations: bool = Field(
         default=False, description="Also run every named ablation (hsr_curate.bench.variants)."
@@ -594,30 +596,27 @@ PAPER_CPU_METHODS = [
     "bc", "random", "all", "language", "flow", "strap", "br", "iwr", "hsr",
     "hsr-plan-llm", "hsr-plan-llm+skills", "hsr-plan-human", "oracle",
 ]  # fmt: skip
+# the protocol's values are written here, not taken from the stage defaults: a frozen benchmark
+# keeps its cells (and the run on record) when a stage's default changes
+_PAPER_CPU: dict[str, Any] = {
+    "methods": PAPER_CPU_METHODS,
+    "seeds": [0, 1, 2],
+    "episodes": 50,
+    "prior_episodes_per_task": 20,
+    "obs": "lowdim",
+    "cameras": "image",  # FR computes optical flow on the third-person camera; the policy reads none
+    "workers": 2,
+    "jobs": 2,
+    "num_envs": 10,
+}
 BENCH_PRESETS: dict[str, dict[str, Any]] = {
-    "paper-cpu": {
-        "methods": PAPER_CPU_METHODS,
-        "seeds": [0, 1, 2],
-        "episodes": 50,
-        "prior_episodes_per_task": 20,
-        "obs": "lowdim",
-        "cameras": "image",  # FR computes optical flow on the third-person camera; the policy reads none
-        "workers": 2,
-        "jobs": 2,
-        "num_envs": 10,
-    },
+    "paper-cpu": _PAPER_CPU,
     # `make demo`: a slice of paper-cpu (same data and settings), so its cells equal the run on record
     "demo": {
+        **_PAPER_CPU,
         "tasks": ["stove_on_and_pot_on_stove", "white_mug_in_microwave_and_close"],
         "methods": ["bc", "language", "br", "hsr", "oracle"],
         "seeds": [0],
-        "episodes": 50,
-        "prior_episodes_per_task": 20,
-        "obs": "lowdim",
-        "cameras": "image",
-        "workers": 2,
-        "jobs": 2,
-        "num_envs": 10,
     },
     # the smallest run that exercises every stage (tests, smoke runs): one target, a minute
     "tiny": {

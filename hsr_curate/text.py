@@ -64,10 +64,14 @@ def _load(model_ref: str):
 class TextEmbedder:
     """``embed(texts) -> float32 [n, d]``, normalised, cached on disk per model."""
 
-    def __init__(self, model: str | None = None, cache_dir: Path | None = None, batch_size: int = 256):
+    def __init__(
+        self, model: str | None = None, cache_dir: Path | None = None, batch_size: int | None = None
+    ):
+        from hsr_curate.config import EmbedderConfig, config_default
+
         self.model_ref = resolve_model(model)
         self.name = model or DEFAULT_MODEL_ALIAS
-        self.batch_size = batch_size
+        self.batch_size = batch_size or config_default(EmbedderConfig, "batch_size")
         key = hashlib.sha256(model_identity(self.model_ref).encode()).hexdigest()[:16]
         self.cache_dir = Path(cache_dir) if cache_dir else cache_root() / "embeddings" / key
         self._lock = threading.Lock()

@@ -118,6 +118,21 @@ def test_each_default_lives_once():
     assert (o.batch_size, o.lr, o.seed, o.augment, o.shift_pad, o.state_noise, o.save_every) == (
         t.batch_size, t.lr, t.seed, t.augment, t.shift_pad, t.state_noise, t.save_every
     )  # fmt: skip
+    # functions callable without a config take their defaults from it (a changed default reaches them)
+    from hsr_curate.export.sampler import cotraining_sampler
+    from hsr_curate.latent.vision import flow_features
+    from hsr_curate.skills.cluster import cluster_instructions
+
+    def defaults(fn):
+        return {k: p.default for k, p in inspect.signature(fn).parameters.items()}
+
+    c, cl = defaults(cluster_instructions), C.ClusterConfig()
+    assert (c["k"], c["seed"], c["restarts"], c["k_range"]) == (cl.k, cl.seed, cl.restarts, cl.k_range)
+    assert defaults(cotraining_sampler)["target_ratio"] == t.target_ratio
+    v = C.VisionConfig()
+    assert (defaults(flow_features)["method"], defaults(flow_features)["grid"]) == (v.flow_method, v.grid)
+    b = C.BenchConfig()
+    assert (b.encoder, b.obs, b.planner) == (t.encoder, t.obs, C.PlanConfig().planner)
 
 
 def test_yaml_syntax_error_is_one_line_with_line_and_column(tmp_path: Path):

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 from torch.utils.data import Sampler
 
+from hsr_curate.config import TrainConfig, config_default
 from hsr_curate.errors import DataError, HsrError
 
 
@@ -86,15 +87,13 @@ def mixture_weights(
 def cotraining_sampler(
     n_target: int,
     n_retrieved: int,
-    target_ratio: float = 0.5,
+    target_ratio: float = config_default(TrainConfig, "target_ratio"),
     retrieved_weights: Sequence[float] | np.ndarray | None = None,
     num_samples: int | None = None,
-    seed: int = 0,
+    seed: int = config_default(TrainConfig, "seed"),
 ) -> WeightedFrameSampler:
-    """A sampler for ``ConcatDataset([target, retrieved])`` (target first) at a fixed target share.
-
-    The default config's ``target_ratio`` comes from :class:`hsr_curate.config.TrainConfig`.
-    """
+    """A sampler for ``ConcatDataset([target, retrieved])`` (target first) at a fixed target share
+    (by default the train stage's, so a lerobot co-training run mixes as ``train --mode cotrain``)."""
     w = mixture_weights(n_target, n_retrieved, target_ratio, retrieved_weights)
     return WeightedFrameSampler(w, num_samples=num_samples or n_target + n_retrieved, seed=seed)
 

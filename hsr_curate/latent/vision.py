@@ -84,7 +84,12 @@ def dis_flow():
 
 
 def flow_features(
-    ep: np.ndarray, frames: np.ndarray, rows: np.ndarray, horizon: int, method: str = "dis", grid: int = 16
+    ep: np.ndarray,
+    frames: np.ndarray,
+    rows: np.ndarray,
+    horizon: int,
+    method: str = config_default(VisionConfig, "flow_method"),
+    grid: int = config_default(VisionConfig, "grid"),
 ) -> np.ndarray:
     """Pooled dense flow [len(rows), 2·g·g] from frame t to t+horizon (zero at an episode's end)."""
     import cv2

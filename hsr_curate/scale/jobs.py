@@ -403,10 +403,12 @@ class ShardedEmbedder:
         model: str | None = None,
         engine: Engine | None = None,
         cache_dir: Path | None = None,
-        chunk_size: int = 256,
+        chunk_size: int | None = None,
     ) -> None:
+        from hsr_curate.config import EmbedderConfig, config_default
         from hsr_curate.text import DEFAULT_MODEL_ALIAS, model_identity, resolve_model
 
+        chunk_size = chunk_size or config_default(EmbedderConfig, "batch_size")
         self.name = model or DEFAULT_MODEL_ALIAS
         self.model_ref = resolve_model(model)
         self._identity = model_identity(self.model_ref)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hsr_curate.config import ClusterConfig, config_default
 from hsr_curate.errors import HsrError
 from hsr_curate.skills.features import FeatureSpec, featurize
 from hsr_curate.skills.parse import action_text
@@ -47,8 +48,11 @@ def _unit(x: np.ndarray) -> np.ndarray:
 SKLEARN_MAX_POINTS = 2_000
 
 
+_SEED, _RESTARTS = config_default(ClusterConfig, "seed"), config_default(ClusterConfig, "restarts")
+
+
 def kmeans(
-    x: np.ndarray, k: int, seed: int = 0, restarts: int = 10, weights: np.ndarray | None = None
+    x: np.ndarray, k: int, seed: int = _SEED, restarts: int = _RESTARTS, weights: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """K-means on unit vectors (``restarts`` runs, best kept); labels renumbered canonically.
 
@@ -87,8 +91,8 @@ def kmeans(
 def choose_k(
     x: np.ndarray,
     k_range: tuple[int, int],
-    seed: int = 0,
-    restarts: int = 10,
+    seed: int = _SEED,
+    restarts: int = _RESTARTS,
     weights: np.ndarray | None = None,
 ) -> tuple[int, list[dict]]:
     """K with the best cosine silhouette over ``k_range`` (inclusive), and the whole curve."""
@@ -116,12 +120,12 @@ def cluster_instructions(
     instructions: Sequence[str],
     embedder,
     spec: FeatureSpec | None = None,
-    k: int | str = 10,
-    seed: int = 0,
-    restarts: int = 10,
+    k: int | str = config_default(ClusterConfig, "k"),
+    seed: int = _SEED,
+    restarts: int = _RESTARTS,
     episode_counts: Sequence[int] | None = None,
-    weight_by_episodes: bool = False,
-    k_range: tuple[int, int] = (4, 20),
+    weight_by_episodes: bool = config_default(ClusterConfig, "weight_by_episodes"),
+    k_range: tuple[int, int] = config_default(ClusterConfig, "k_range"),
 ) -> Clustering:
     """Cluster distinct instructions into ``k`` skills (``k="auto"``: best silhouette)."""
     spec = spec or FeatureSpec()
