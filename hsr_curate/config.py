@@ -186,6 +186,11 @@ class ScoreConfig(StageConfig):
         return _obs_defaults(data, cls.obs_defaults["lowdim"])
 
 
+#: the openai planner's endpoint and model when neither the config nor $OPENAI_BASE_URL names one
+OPENAI_BASE_URL = "https://api.openai.com/v1"
+OPENAI_MODEL = "gpt-4o-mini"
+
+
 class PlanConfig(StageConfig):
     section: str = Field(default="plan", exclude=True, repr=False)
     planner: Literal["openai", "local", "rules"] = Field(
@@ -195,8 +200,13 @@ class PlanConfig(StageConfig):
     mode: Literal["llm", "llm+skills", "hsr"] = Field(
         default="hsr", description="Plan scoring: llm, llm+skills or hsr."
     )
-    base_url: str | None = Field(default=None, description="OpenAI-compatible base URL (…/v1).")
-    model: str | None = Field(default=None, description="LLM name (openai) or local model path (local).")
+    base_url: str | None = Field(
+        default=None,
+        description=f"OpenAI-compatible base URL (…/v1; default: $OPENAI_BASE_URL, else {OPENAI_BASE_URL}).",
+    )
+    model: str | None = Field(
+        default=None, description=f"LLM name (openai; default: {OPENAI_MODEL}) or local model path (local)."
+    )
     api_key_env: str = Field(default="OPENAI_API_KEY", description="Env var holding the API key (openai).")
     timeout_s: float = Field(default=60.0, gt=0, description="Seconds per LLM request.")
     retries: int = Field(default=3, ge=0, description="Retries of a failed LLM request.")

@@ -17,10 +17,9 @@ from string import Template
 from typing import Protocol
 
 from hsr_curate.cache import stable_hash
+from hsr_curate.config import OPENAI_BASE_URL, OPENAI_MODEL, PlanConfig, config_default
 from hsr_curate.errors import HsrError
 from hsr_curate.plan.parsing import RawPlan, parse_plans
-
-DEFAULT_BASE_URL = "https://api.openai.com/v1"
 
 
 class PlannerError(HsrError):
@@ -89,15 +88,15 @@ class OpenAIChatClient:
         self,
         base_url: str | None,
         model: str | None,
-        api_key_env: str = "OPENAI_API_KEY",
-        timeout_s: float = 60.0,
-        retries: int = 3,
-        temperature: float = 0.7,
-        seed: int | None = None,
+        api_key_env: str = config_default(PlanConfig, "api_key_env"),
+        timeout_s: float = config_default(PlanConfig, "timeout_s"),
+        retries: int = config_default(PlanConfig, "retries"),
+        temperature: float = config_default(PlanConfig, "temperature"),
+        seed: int | None = None,  # None: the request names no seed
         backoff_s: float = 0.5,
     ):
-        self.base_url = (base_url or os.environ.get("OPENAI_BASE_URL") or DEFAULT_BASE_URL).rstrip("/")
-        self.model = model or "gpt-4o-mini"
+        self.base_url = (base_url or os.environ.get("OPENAI_BASE_URL") or OPENAI_BASE_URL).rstrip("/")
+        self.model = model or OPENAI_MODEL
         self.api_key_env = api_key_env
         self.timeout_s = timeout_s
         self.retries = max(int(retries), 0)
@@ -146,7 +145,11 @@ class LocalChatClient:
     """A local model: a GGUF file through llama_cpp, or a transformers causal LM directory."""
 
     def __init__(
-        self, path: str | Path | None, temperature: float = 0.7, seed: int = 0, max_new_tokens: int = 512
+        self,
+        path: str | Path | None,
+        temperature: float = config_default(PlanConfig, "temperature"),
+        seed: int = config_default(PlanConfig, "seed"),
+        max_new_tokens: int = 512,
     ):
         if not path:
             raise PlannerError(
