@@ -35,11 +35,15 @@ def task_histogram(rows: pd.DataFrame) -> list[dict]:
 
 
 def set_counts(rows: pd.DataFrame, prior_frames: int) -> dict:
+    """A retrieval set's size; ``median_segment_frames`` says how fragmented it is (a frame-level cut
+    makes many short segments, which a chunked policy sees mostly as padding: train warns)."""
     f = n_frames(rows)
+    lengths = rows["to_frame"] - rows["from_frame"]
     return {
         "segments": len(rows),
         "episodes": int(rows["episode_index"].nunique()),
         "frames": f,
+        "median_segment_frames": float(lengths.median()) if len(rows) else 0.0,
         "prior_fraction": f / max(1, prior_frames),
     }
 

@@ -115,8 +115,8 @@ def train_lerobot(
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
-    from hsr_curate.console import progress
-    from hsr_curate.train.run_result import RunResult, describe_stages
+    from hsr_curate.console import progress, warn
+    from hsr_curate.train.run_result import RunResult, describe_stages, short_segment_notes
 
     kind = config.policy.split(":", 1)[1]
     torch.manual_seed(config.seed)
@@ -133,6 +133,10 @@ def train_lerobot(
         dataset_stats=stats,
         **({"preprocessor_overrides": {"device_processor": {"device": "cpu"}}} if config.pretrained else {}),
     )
+    chunk = getattr(pcfg, "chunk_size", None) or getattr(pcfg, "horizon", None)  # ACT, smolvla / diffusion
+    notes = short_segment_notes({n: s.episodes["length"].to_numpy() for n, s in srcs.items()}, chunk)
+    for note in notes:
+        warn(note)
     delta = resolve_delta_timestamps(pcfg, tgt.meta)
     datasets = {n: LeRobotDataset(s.repo_id, root=s.root, delta_timestamps=delta) for n, s in srcs.items()}
     cams = list(tgt.meta.camera_keys)
@@ -209,6 +213,7 @@ def train_lerobot(
         samples_per_s=done_here * config.batch_size / max(secs, 1e-9),
         resumed_from=resumed,
         config=config.model_dump(mode="json"),
+        notes=notes,
     )
     if step >= total:
         policy.eval()

@@ -6,8 +6,11 @@ Its own module so the backends (:mod:`hsr_curate.train.two_stage`'s bundled poli
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 
 @dataclass
@@ -31,11 +34,35 @@ class RunResult:
     samples_per_s: float = 0.0
     resumed_from: int | None = None
     config: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what the run warned about (short_segment_notes)
 
     def to_json(self) -> dict:
         d = asdict(self)
         d["out"] = str(self.out)
         return d
+
+
+def short_segment_notes(lengths: Mapping[str, np.ndarray], chunk: int | None) -> list[str]:
+    """A warning per retrieved set whose median episode (segment) is shorter than the policy's action
+    chunk. Frame-level methods (HSR's rerank, BR, IWR, FR) cut the prior into many short segments;
+    a chunk that runs past a segment's end is masked (``action_is_pad`` in lerobot), so such frames
+    teach mostly the next few actions, which a chunked policy (ACT, the bundled one) may not expect."""
+    if not chunk or chunk <= 1:
+        return []
+    out = []
+    for name, lens in lengths.items():
+        lens = np.asarray(lens)
+        if name == "target" or not len(lens):
+            continue
+        median = float(np.median(lens))
+        if median < chunk:
+            short = float(np.mean(lens < chunk))
+            out.append(
+                f"train: {name}: median segment {median:g} frames, shorter than the action chunk "
+                f"({chunk}); {100 * short:.0f}% of its {len(lens)} segments are, so most of their "
+                "chunks run past the segment's end and are masked"
+            )
+    return out
 
 
 def describe_stages(plans: list[PhasePlan], frames: dict[str, int], sets: dict) -> list[dict]:

@@ -38,7 +38,7 @@ from hsr_curate.data.compat import check_retrieved
 from hsr_curate.data.manifest import subset_dir
 from hsr_curate.errors import DataError, HsrError
 from hsr_curate.fsutil import atomic_dir, check_writable, keep_resumable, write_text_atomic
-from hsr_curate.train.run_result import PhasePlan, RunResult, describe_stages
+from hsr_curate.train.run_result import PhasePlan, RunResult, describe_stages, short_segment_notes
 
 
 @dataclass
@@ -445,6 +445,11 @@ def _train_bundled(
         n: s.load(image_size=config.image_size, cameras=cams, use_images=use_images, state_names=state_names)
         for n, s in sets.items()
     }
+    notes = short_segment_notes(
+        {n: np.unique(f.episode, return_counts=True)[1] for n, f in loaded.items()}, config.chunk
+    )
+    for note in notes:
+        warn(note)
     relabel = config.retrieved_task == "target" or (
         config.retrieved_task == "auto" and len(set(sets["target"].src.episodes["task"])) == 1
     )
@@ -530,6 +535,7 @@ def _train_bundled(
         samples_per_s=res.samples_per_s,
         resumed_from=res.resumed_from,
         config=config.model_dump(mode="json"),
+        notes=notes,
     )
     if res.finished:
         with atomic_dir(out, overwrite=overwrite) as tmp:

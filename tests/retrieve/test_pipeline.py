@@ -350,6 +350,9 @@ def test_subset_cards_show_json_values_and_count_subtasks_from_one(synth, tmp_pa
     assert "None" not in card and "True" not in card
     assert "| 1 | open the drawer |" in card and "| 2 | pick up the red block |" in card
     summ = json.loads((out / "retrieval.json").read_text())
+    lang = summ["stages"]["lang"]  # whole episodes: the median segment is the median episode length
+    assert lang["median_segment_frames"] > 0
+    assert f"| segments | {lang['segments']} (median {lang['median_segment_frames']:g} frames) |" in card
     if not summ["candidates"].get("success_key"):
         assert "| failed source episodes | unknown (no success flag) |" in card
 

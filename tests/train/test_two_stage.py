@@ -307,3 +307,23 @@ def test_iwr_frame_weights_change_what_the_trainer_samples(retrieved_dir, tmp_pa
     # a mixture keeps each part's share and weights frames only within their part
     mixed = _sample([(idx, 0.5, torch.from_numpy(w / w.sum())), (idx + 1000, 0.5, None)], 20000, gen)
     assert abs(float((mixed >= 1000).float().mean()) - 0.5) < 0.02
+
+
+def test_a_retrieved_set_of_segments_shorter_than_the_chunk_is_warned_about(
+    tiny_config, target_root, retrieved_dir, tmp_path, capsys
+):
+    """d_rerank's segments (8 frames) are shorter than a 10-action chunk: most of its chunks are
+    masked past the segment's end, and the run says so (stderr, run.json ``notes``); d_lang's 10-frame
+    episodes and the target are not flagged, and a 4-action chunk flags nothing."""
+    from hsr_curate.train.run_result import short_segment_notes
+
+    res = train(target_root, retrieved_dir, tiny_config(chunk=10), tmp_path / "a", show_progress=False)
+    assert len(res.notes) == 1 and res.notes[0].startswith("train: d_rerank: median segment 8 frames")
+    assert "100% of its 2 segments" in res.notes[0]
+    assert "d_rerank: median segment 8 frames" in capsys.readouterr().err
+    assert json.loads((tmp_path / "a" / "run.json").read_text())["notes"] == res.notes
+    assert train(target_root, retrieved_dir, tiny_config(), tmp_path / "b", show_progress=False).notes == []
+    assert short_segment_notes({"d_rerank": np.array([2, 3, 40])}, 8)[0].startswith(
+        "train: d_rerank: median segment 3 frames, shorter than the action chunk (8); 67% of its 3"
+    )
+    assert short_segment_notes({"target": np.array([2]), "d_lang": np.array([])}, 8) == []
