@@ -377,6 +377,17 @@ class TrainConfig(StageConfig):
         description="Retrieved frames trained beside the target: as the target task ('target'), with "
         "their own instructions ('own'), or auto (target for a single-task target).",
     )
+    # where the labels of a retrieved frame's action chunk come from. Frame-level retrieval (HSR's
+    # rerank, BR, IWR, FR) keeps many short segments of prior episodes; a subset holds each as its
+    # own episode, so a chunk that starts near a segment's end is masked past it. ``source`` reads the
+    # chunk's later actions from the prior episode the segment was cut from (those frames are never
+    # sampled as observations), as a frame's demonstrated future is in the prior
+    retrieved_actions: Literal["segment", "source"] = Field(
+        default="segment",
+        description="A retrieved frame's action-chunk labels: segment (masked past its segment's end, "
+        "as the written subset holds it) or source (the prior episode it was cut from; reads the "
+        "prior that retrieval.json names; bundled policy).",
+    )
     finetune_on: Literal["target+rerank", "target+lang", "target"] = Field(
         default="target+rerank", description="two-stage stage 2: target+rerank, target+lang or target."
     )
@@ -513,8 +524,8 @@ class BenchConfig(StageConfig):
     )
     methods: list[str] = Field(
         default_factory=lambda: ["bc", "random", "all", "language", "br", "iwr", "strap", "hsr"],
-        description="bc, random, all, language, flow, strap, br, iwr, hsr, ablations "
-        "(hsr-plan-llm, hsr-no-rerank, hsr-F0.5, ...), oracle or oracle-first.",
+        description="bc, random, all, language, flow, strap, br, iwr, hsr, ablations (hsr-plan-llm, "
+        "hsr-no-rerank, hsr-F0.5, br-matched, hsr-source-actions, ...), oracle or oracle-first.",
     )
     seeds: list[int] = Field(
         default_factory=lambda: config_default(SimEvalConfig, "seeds"), description="Training/eval seeds."

@@ -14,6 +14,19 @@ from hsr_curate.cache import stable_hash
 from hsr_curate.config import BenchConfig, ClusterConfig, PlanConfig, RetrieveConfig, ScoreConfig, TrainConfig
 from hsr_curate.sim.tasks import TaskSpec
 
+#: TrainConfig fields added after bench dirs were recorded, with the value those dirs trained under:
+#: hashed only when set to another value, so the recorded cells keep their keys
+TRAIN_FIELDS_ADDED = {"retrieved_actions": "segment"}
+
+
+def train_config_key(tcfg: TrainConfig) -> dict:
+    """What a key hashes of ``tcfg``: its fields, less the added ones at their recorded value."""
+    d = tcfg.model_dump(mode="json")
+    for k, v in TRAIN_FIELDS_ADDED.items():
+        if d.get(k) == v:
+            del d[k]
+    return d
+
 
 def generation(cfg: BenchConfig) -> dict:
     """The settings of every generated dataset (prior and targets)."""
@@ -66,7 +79,7 @@ def retrieve_key(
 
 def base_key(prior: str, tcfg: TrainConfig) -> str:
     """The base policy's key (``--base-policy prior``): the prior and its training config."""
-    return stable_hash(prior, "base", tcfg.model_dump(mode="json"))
+    return stable_hash(prior, "base", train_config_key(tcfg))
 
 
 def checkpoint_key(path: Path) -> str:
@@ -90,5 +103,5 @@ def train_key(
 ) -> str:
     """A cell's checkpoint key; its evaluation's key adds the rollouts (:attr:`Cell.eval_key`).
     ``base``: the key of the base policy the cell starts from (None: from scratch)."""
-    parts = [retrieval or "none", tcfg.model_dump(mode="json"), spec.name, target_demos]
+    parts = [retrieval or "none", train_config_key(tcfg), spec.name, target_demos]
     return stable_hash(*parts, *with_base(base))

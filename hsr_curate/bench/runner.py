@@ -38,6 +38,7 @@ from hsr_curate.bench.keys import (
     retrieve_key,
     skills_key,
     target_key,
+    train_config_key,
     train_key,
     with_base,
 )
@@ -431,14 +432,14 @@ class Bench:
                 for seed in cfg.seeds:
                     tcfg = TrainConfig(
                         mode=v.train_mode, seed=seed, obs=cfg.obs, image_size=cfg.image_size,
-                        encoder=cfg.encoder, threads=cfg.cell_threads, **overrides,
+                        encoder=cfg.encoder, threads=cfg.cell_threads, **{**overrides, **v.train},
                     )  # fmt: skip
                     run_dir = self.out / "runs" / v.name / spec.name / f"seed{seed}"
                     # keys hash the base policy's content key, not its path (a moved bench dir stays cached)
                     run_key = train_key(r.key if r else None, tcfg, spec, cfg.target_demos, self.base_key)
                     data = (r.data_key if r else "none") or run_key
                     twin = stable_hash(
-                        data, tcfg.model_dump(mode="json"), spec.name, cfg.target_demos, cfg.episodes,
+                        data, train_config_key(tcfg), spec.name, cfg.target_demos, cfg.episodes,
                         cfg.suite, *with_base(self.base_key),
                     )  # fmt: skip
                     train_config = {**tcfg.model_dump(mode="json"), "pretrained": pretrained}

@@ -13,6 +13,10 @@ trains two-stage). The ablations are named for what they remove:
   (top-M episodes per subtask, kept frame fraction F);
 - budget variants ``<baseline>-matched`` (``br``, ``iwr``, ``strap``, ``flow``): the baseline with
   ``budget: matched``, i.e. as many frames as HSR's |D_lang| + |D_rerank| (docs/BASELINES.md);
+- ``<method>-source-actions`` (``hsr`` and the frame-level baselines ``br``, ``iwr``, ``strap``,
+  ``flow``): the method's retrieval, trained with ``retrieved_actions: source``: a retrieved frame's
+  action-chunk labels come from the prior episode its segment was cut from, not masked at the
+  segment's end (frame-level cuts leave segments of 1-2 frames, shorter than the chunk);
 - ``oracle``: co-trains on the prior's ground-truth subtask segments (``meta/hsr_sim.json``). It is
   a reference for the benchmark's headroom, not a method: no method reads that file.
 - ``oracle-first``: the same, for the target's first subtask only. The prior's demos of a later
@@ -23,6 +27,7 @@ trains two-stage). The ablations are named for what they remove:
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass, field
 
@@ -37,6 +42,7 @@ ORACLE = "oracle"
 ORACLE_FIRST = "oracle-first"
 #: frame-level baselines that have a matched-budget variant (``br-matched``, ...)
 MATCHED = ("br", "iwr", "strap", "flow")
+SOURCE_ACTIONS = "-source-actions"
 _SWEEP = re.compile(r"^hsr-([MF])(\d*\.?\d+)$")
 _SWEEP_FIELD = {"M": "top_episodes", "F": "keep_frames"}
 
@@ -50,6 +56,7 @@ class Variant:
     train_mode: str
     plan_mode: str = "hsr"  # PLAN.json mode: llm | llm+skills | hsr
     retrieve: dict = field(default_factory=dict)  # RetrieveConfig overrides
+    train: dict = field(default_factory=dict)  # TrainConfig overrides
     human_plan: bool = False  # the plan is the task's ground-truth subtask list (oracle input)
     first_subtask_only: bool = False  # oracle: the first subtask's ground-truth segments only
 
@@ -87,6 +94,9 @@ def variant(name: str) -> Variant:
     }
     if name in fixed:
         return fixed[name]
+    base = name.removesuffix(SOURCE_ACTIONS)
+    if name.endswith(SOURCE_ACTIONS) and base in ("hsr", *MATCHED):
+        return dataclasses.replace(variant(base), name=name, train={"retrieved_actions": "source"})
     base = name.removesuffix("-matched")
     if name.endswith("-matched") and base in MATCHED:
         return Variant(name, base, "cotrain", retrieve={"budget": "matched"})
@@ -95,7 +105,8 @@ def variant(name: str) -> Variant:
         value = float(m.group(2))
         return Variant(name, "hsr", "two-stage", retrieve={_SWEEP_FIELD[m.group(1)]: value})
     known = [*PAPER_METHODS, *PLAN_ABLATIONS, *COMPONENT_ABLATIONS, "hsr-M<x>", "hsr-F<x>",
-             *(f"{m}-matched" for m in MATCHED), ORACLE, ORACLE_FIRST]  # fmt: skip
+             *(f"{m}-matched" for m in MATCHED), *(f"{m}{SOURCE_ACTIONS}" for m in ("hsr", *MATCHED)),
+             ORACLE, ORACLE_FIRST]  # fmt: skip
     raise ConfigError(f"--methods: unknown method '{name}' (known: {', '.join(known)})")
 
 

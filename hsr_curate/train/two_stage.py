@@ -19,6 +19,7 @@ phase plans and the opened datasets; they do not know which mode produced them.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import json
 import shutil
@@ -36,7 +37,7 @@ from hsr_curate.console import warn
 from hsr_curate.data import Source, open_dataset
 from hsr_curate.data.compat import check_retrieved
 from hsr_curate.data.manifest import subset_dir
-from hsr_curate.errors import DataError, HsrError
+from hsr_curate.errors import ConfigError, DataError, HsrError
 from hsr_curate.fsutil import atomic_dir, check_writable, keep_resumable, write_text_atomic
 from hsr_curate.train.run_result import PhasePlan, RunResult, describe_stages, short_segment_notes
 
@@ -52,17 +53,37 @@ class TrainSet:
 
     src: Source
     segments: pd.DataFrame | None = None
+    #: frames read past each segment's end for its last frames' action chunks only (never sampled:
+    #: their weight is 0); ``train --retrieved-actions source`` sets it to the chunk minus one
+    context: int = 0
 
     @property
     def num_episodes(self) -> int:
         return int(self.src.num_episodes if self.segments is None else len(self.segments))
+
+    @functools.cached_property
+    def _read_to(self) -> np.ndarray | None:
+        """Per segment, the episode-local end of what is read: its end plus ``context``, capped at
+        the episode's end."""
+        if self.segments is None or not self.context:
+            return None
+        ep_len = self.src.episodes.set_index("episode_index")["length"]
+        limit = ep_len.loc[self.segments["episode_index"].to_numpy()].to_numpy()
+        return np.minimum(self.segments["to_frame"].to_numpy() + self.context, limit)
+
+    @property
+    def sampled_frames(self) -> int | None:
+        """Frames that are sampled as observations, when it differs from the frames read (context)."""
+        if self._read_to is None:
+            return None
+        return int((self.segments["to_frame"] - self.segments["from_frame"]).sum())
 
     def fingerprint(self) -> str:
         seg = None if self.segments is None else self.segments.to_numpy().tolist()
         w = self.frame_weights()
         return stable_hash(
             file_fingerprint(self.src.root / "meta"), file_fingerprint(self.src.root / "data"), seg,
-            None if w is None else w.tolist(),
+            None if w is None else w.tolist(), *([self.context] if self.context else []),
         )  # fmt: skip
 
     def frame_weights(self) -> np.ndarray | None:
@@ -81,11 +102,20 @@ class TrainSet:
         from hsr_curate.export.weights import WEIGHTS_FILE
 
         if self.segments is not None:
-            if "weight" not in self.segments.columns:
+            has_w = "weight" in self.segments.columns
+            if not has_w and self._read_to is None:
                 return None
-            w = self.segments["weight"].to_numpy(np.float64)
-            lengths = (self.segments["to_frame"] - self.segments["from_frame"]).to_numpy()
-            out = np.repeat(w, lengths)
+            n = len(self.segments)
+            w = self.segments["weight"].to_numpy(np.float64) if has_w else np.ones(n)
+            lo, hi = self.segments["from_frame"].to_numpy(), self.segments["to_frame"].to_numpy()
+            read_to = hi if self._read_to is None else self._read_to
+            # per segment: its frames at their weight, then its context frames at 0
+            out = np.concatenate(
+                [
+                    np.r_[np.full(b - a, wi), np.zeros(r - b)]
+                    for wi, a, b, r in zip(w, lo, hi, read_to, strict=True)
+                ]
+            )
         else:
             path = self.src.root / WEIGHTS_FILE
             if not path.is_file():
@@ -109,11 +139,12 @@ class TrainSet:
     def load(self, **kw):
         from hsr_curate.train.data import load_frames, load_segments
 
-        return (
-            load_frames(self.src, **kw)
-            if self.segments is None
-            else load_segments(self.src, self.segments, **kw)
-        )
+        if self.segments is None:
+            return load_frames(self.src, **kw)
+        segments = self.segments
+        if self._read_to is not None:
+            segments = segments.assign(to_frame=self._read_to)
+        return load_segments(self.src, segments, **kw)
 
 
 def plan_phases(config: TrainConfig, available: set[str]) -> list[PhasePlan]:
@@ -152,11 +183,14 @@ def _mix(ratio: float, other: str) -> list[tuple[str, float]]:
     return [("target", ratio)] if ratio >= 1 else [("target", ratio), (other, 1.0 - ratio)]
 
 
-def open_inputs(target: Source | str | Path, retrieved_dir: Path | None, mode: str) -> dict[str, TrainSet]:
+def open_inputs(
+    target: Source | str | Path, retrieved_dir: Path | None, mode: str, context: int = 0
+) -> dict[str, TrainSet]:
     """Open the target and whatever of ``retrieved_dir/{d_lang,d_rerank}`` exists.
 
     A retrieval written with ``--no-copy`` has no subset dirs: its ``manifest.parquet`` rows are
-    read from the prior named in ``retrieval.json`` instead.
+    read from the prior named in ``retrieval.json`` instead. So are they with ``context`` (frames read
+    past each segment's end for action labels: ``--retrieved-actions source``), which only the prior holds.
     """
     sets = {"target": TrainSet(target if isinstance(target, Source) else open_dataset(target))}
     if retrieved_dir is None:
@@ -166,6 +200,15 @@ def open_inputs(target: Source | str | Path, retrieved_dir: Path | None, mode: s
     retrieved_dir = Path(retrieved_dir)
     if not retrieved_dir.is_dir():
         raise DataError(f"{retrieved_dir}: retrieval output dir does not exist")
+    if context:
+        if not (retrieved_dir / "manifest.parquet").is_file():
+            raise DataError(
+                f"{retrieved_dir}: no manifest.parquet: --retrieved-actions source reads each retrieved "
+                "segment's source episode from the prior, which the manifest locates"
+            )
+        ranged = _manifest_sets(retrieved_dir)
+        sets.update({n: dataclasses.replace(s, context=context) for n, s in ranged.items()})
+        return sets
     for name in ("d_lang", "d_rerank"):
         if (retrieved_dir / name / "meta" / "info.json").is_file():
             sets[name] = TrainSet(open_dataset(retrieved_dir / name))
@@ -301,7 +344,15 @@ def train(
     check_writable(
         out, overwrite, inputs=[target if not isinstance(target, Source) else target.root, retrieved_dir]
     )
-    sets = open_inputs(target, Path(retrieved_dir) if retrieved_dir is not None else None, config.mode)
+    if config.retrieved_actions == "source" and not config.policy.startswith("bundled"):
+        raise ConfigError(
+            f"--retrieved-actions source: the bundled policy only (--policy {config.policy} reads the "
+            "written subsets, whose segments are episodes)"
+        )
+    context = config.chunk - 1 if config.retrieved_actions == "source" else 0
+    sets = open_inputs(
+        target, Path(retrieved_dir) if retrieved_dir is not None else None, config.mode, context
+    )
     check_retrieved(
         {n: s.src for n, s in sets.items()}, retrieved_dir
     )  # the fps / dims check retrieve applies
@@ -445,8 +496,9 @@ def _train_bundled(
         n: s.load(image_size=config.image_size, cameras=cams, use_images=use_images, state_names=state_names)
         for n, s in sets.items()
     }
-    notes = short_segment_notes(
-        {n: np.unique(f.episode, return_counts=True)[1] for n, f in loaded.items()}, config.chunk
+    notes = short_segment_notes(  # a segment read with context has its labels: nothing to warn
+        {n: np.unique(f.episode, return_counts=True)[1] for n, f in loaded.items() if not sets[n].context},
+        config.chunk,
     )
     for note in notes:
         warn(note)
@@ -524,7 +576,8 @@ def _train_bundled(
         res = fit(
             pool, phases, cfg, norm, opts, work, init_state, on_step if show_progress else None, stop_after
         )
-    phase_info = describe_stages(plans, {n: len(f) for n, f in loaded.items()}, sets)
+    sampled = {n: sets[n].sampled_frames for n in loaded}
+    phase_info = describe_stages(plans, {n: sampled[n] or len(f) for n, f in loaded.items()}, sets)
     result = RunResult(
         out=out,
         mode=config.mode,

@@ -181,7 +181,11 @@ def test_base_policy_is_trained_once_and_every_cell_starts_from_it(sim_prior: Pa
     # from scratch, a cell's key is the one bench dirs made before the option hold
     spec = next(s for s in get_suite("targets") if s.name == TASK)
     tcfg = TrainConfig(mode="bc", obs="lowdim")
-    assert train_key("r", tcfg, spec, 5) == stable_hash("r", tcfg.model_dump(mode="json"), TASK, 5)
+    # (TrainConfig's fields then: retrieved_actions came later, and at its default is not hashed)
+    before = {k: v for k, v in tcfg.model_dump(mode="json").items() if k != "retrieved_actions"}
+    assert train_key("r", tcfg, spec, 5) == stable_hash("r", before, TASK, 5)
+    source = TrainConfig(mode="bc", obs="lowdim", retrieved_actions="source")
+    assert train_key("r", source, spec, 5) == stable_hash("r", source.model_dump(mode="json"), TASK, 5)
     assert train_key("r", tcfg, spec, 5) != train_key("r", tcfg, spec, 5, "b")
 
 

@@ -176,3 +176,20 @@ def test_dry_run_lines_account_for_every_cell(tmp_path):
         "1 waiting for a retrieval"
     )
     assert "no estimate for cells" in lines[-1]
+
+
+def test_source_actions_variants_are_the_method_trained_with_source_labels():
+    from hsr_curate.bench.variants import variant
+    from hsr_curate.errors import ConfigError
+
+    for base in ("hsr", "br", "iwr", "strap", "flow"):
+        v, b = variant(f"{base}-source-actions"), variant(base)
+        assert (v.method, v.train_mode, v.retrieve, v.plan_tag) == (
+            b.method,
+            b.train_mode,
+            b.retrieve,
+            b.plan_tag,
+        )
+        assert v.train == {"retrieved_actions": "source"} and b.train == {}
+    with pytest.raises(ConfigError, match="unknown method 'language-source-actions'"):
+        variant("language-source-actions")  # whole episodes: nothing is cut, so nothing to read past

@@ -327,3 +327,75 @@ def test_a_retrieved_set_of_segments_shorter_than_the_chunk_is_warned_about(
         "train: d_rerank: median segment 3 frames, shorter than the action chunk (8); 67% of its 3"
     )
     assert short_segment_notes({"target": np.array([2]), "d_lang": np.array([])}, 8) == []
+
+
+def _no_copy_retrieval(tmp_path, prior):
+    """A hand-made ``retrieve --no-copy`` output over ``prior``: d_lang = episodes 0-1 whole,
+    d_rerank = three short segments, one of them at its episode's end."""
+    import pandas as pd
+
+    out = tmp_path / "ret"
+    out.mkdir()
+    rows = pd.DataFrame(
+        {
+            "episode_index": [0, 1, 2, 2, 3],
+            "from_frame": [0, 0, 2, 6, 9],
+            "to_frame": [12, 12, 4, 7, 12],
+            "stage": ["lang", "lang", "rerank", "rerank", "rerank"],
+        }
+    )
+    rows.to_parquet(out / "manifest.parquet", index=False)
+    (out / "retrieval.json").write_text(json.dumps({"prior": {"root": str(prior)}}))
+    return out
+
+
+def test_source_actions_read_each_segment_chunk_from_its_prior_episode(tiny_config, target_root, tmp_path):
+    """``retrieved_actions: source``: the frames past a segment's end (up to chunk - 1, within the
+    episode) are read for its last frames' action labels and weigh 0, so they are never sampled;
+    ``segment`` (the default) reads the segment alone, as its written subset holds it."""
+    from hsr_curate.data import make_synthetic_dataset, open_dataset
+    from hsr_curate.train.two_stage import open_inputs
+
+    prior = make_synthetic_dataset(tmp_path / "prior", n_episodes=4, length=12, image_shape=None, seed=5)
+    ret = _no_copy_retrieval(tmp_path, prior)
+    sets = open_inputs(target_root, ret, "two-stage", context=3)
+    rr = sets["d_rerank"]
+    frames = rr.load(use_images=False)
+    # segments [2,4) -> read [2,7); [6,7) -> [6,10); [9,12) -> [9,12): the episode ends there
+    assert len(frames) == 5 + 4 + 3 and rr.sampled_frames == 2 + 1 + 3
+    assert rr.frame_weights().tolist() == [1, 1, 0, 0, 0] + [1, 0, 0, 0] + [1, 1, 1]
+    src = open_dataset(prior)
+    ep2 = src.episodes.set_index("episode_index").loc[2, "from_index"]
+    from hsr_curate.train.data import load_frames
+
+    whole = load_frames(src, episodes=[2], use_images=False)
+    np.testing.assert_array_equal(frames.action[:5], whole.action[2:7])  # the source's later actions
+    assert int(frames.ep_end[0]) == 5 and ep2 >= 0  # a chunk from the segment's frames runs to frame 7
+    assert sets["d_lang"].frame_weights() is None  # whole episodes: nothing past their end to read
+    assert open_inputs(target_root, ret, "two-stage")["d_rerank"].frame_weights() is None  # segment
+
+
+def test_train_with_source_actions_trains_on_the_segments_frames_and_warns_of_nothing(
+    tiny_config, target_root, retrieved_dir, tmp_path
+):
+    from hsr_curate.data import make_synthetic_dataset
+    from hsr_curate.errors import ConfigError, DataError
+
+    prior = make_synthetic_dataset(
+        tmp_path / "prior", n_episodes=4, length=12, seed=5, cameras=("image", "wrist_image")
+    )
+    ret = _no_copy_retrieval(tmp_path, prior)
+    seg = train(target_root, ret, tiny_config(), tmp_path / "seg", show_progress=False)
+    assert seg.notes and "d_rerank" in seg.notes[0]  # 1-3 frame segments against a 4-action chunk
+    src = train(
+        target_root, ret, tiny_config(retrieved_actions="source"), tmp_path / "src", show_progress=False
+    )
+    assert src.notes == [] and src.stages[1]["datasets"]["d_rerank"]["frames"] == 6  # sampled frames
+    assert _weights(tmp_path / "src").keys() == _weights(tmp_path / "seg").keys()
+    assert any(
+        not np.array_equal(a, _weights(tmp_path / "seg")[k]) for k, a in _weights(tmp_path / "src").items()
+    )  # other labels, another policy
+    with pytest.raises(DataError, match="no manifest.parquet"):  # copied subsets only: no prior to read
+        train(target_root, retrieved_dir, tiny_config(retrieved_actions="source"), tmp_path / "x")
+    with pytest.raises(ConfigError, match="bundled policy only"):
+        train(target_root, ret, tiny_config(retrieved_actions="source", policy="lerobot:act"), tmp_path / "y")
