@@ -67,6 +67,41 @@ def _to_numpy(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
     return np.asarray(arr.to_numpy(zero_copy_only=False))
 
 
+def check_columns(table: pa.Table, keys: Sequence[str], path) -> None:
+    """Each feature column of ``table`` (read from ``path``) has one width per frame and finite
+    values: a ragged list column would reshape into shifted rows, and one NaN in a prior frame
+    turns every behaviour-VAE score into NaN, both silently."""
+    for k in keys:
+        col = table.column(k)
+        arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+        if pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type):
+            lengths = pc.list_value_length(arr)
+            lo, hi = pc.min(lengths).as_py(), pc.max(lengths).as_py()
+            if lo != hi:
+                raise DataError(
+                    f"{path}: column '{k}' has rows of {lo} to {hi} values (a feature has one shape)"
+                )
+        values = _to_numpy(arr)
+        if values.dtype.kind == "f" and not np.isfinite(values).all():
+            row = int(np.flatnonzero(~np.isfinite(values.reshape(len(values), -1)).all(axis=1))[0])
+            at = ""
+            if "episode_index" in table.column_names and "frame_index" in table.column_names:
+                ep, fr = table.column("episode_index")[row].as_py(), table.column("frame_index")[row].as_py()
+                at = f" (episode {ep}, frame {fr})"
+            raise DataError(f"{path}: column '{k}' holds NaN or inf{at}")
+
+
+def _read_columns(path: Path, cols: Sequence[str]) -> None:
+    """Refuse, naming the file and column, a data file without a column the read needs (pyarrow's
+    own error is a schema dump that names neither)."""
+    with parquet_errors(path):
+        names = set(pq.read_schema(path).names)
+    missing = [c for c in cols if c not in names]
+    if missing:
+        raise DataError(f"{path}: column '{missing[0]}' missing (meta/info.json declares it; the file has "
+                        f"{', '.join(sorted(names - {'__index_level_0__'}))})")  # fmt: skip
+
+
 @dataclass
 class Source:
     """An opened LeRobot dataset plus the feature mapping the pipeline reads it through."""
@@ -201,6 +236,23 @@ class Source:
             out.setdefault(c, _to_numpy(table.column(c)).astype(np.int64))
         return out
 
+    @cached_property
+    def _episode_ids(self) -> np.ndarray:
+        return np.sort(self.episodes["episode_index"].to_numpy(np.int64))
+
+    def _check_episode_ids(self, table: pa.Table, path: Path) -> None:
+        """Every row of ``table`` (from ``path``) belongs to an episode meta/episodes lists: rows of
+        another would be read under no episode's range, or silently missed by a per-episode read."""
+        if not table.num_rows:
+            return
+        ids = np.unique(_to_numpy(table.column("episode_index")).astype(np.int64))
+        unknown = ids[~np.isin(ids, self._episode_ids)]
+        if len(unknown):
+            raise DataError(
+                f"{path}: rows with episode_index {int(unknown[0])}, which meta/episodes does not list "
+                "(data and metadata disagree)"
+            )
+
     def read_lowdim(
         self, names: Sequence[str] = ("state", "action"), episodes: Sequence[int] | None = None
     ) -> dict[str, np.ndarray]:
@@ -209,16 +261,29 @@ class Source:
         Also returns ``index`` (global frame), ``episode_index`` and ``frame_index`` arrays.
         """
         cols, wanted = self._columns_for(names)
+        features = [c for c in cols if c not in INDEX_COLUMNS]
         tables = []
         for f in self.data_files(episodes):
+            _read_columns(f, cols)
             with parquet_errors(f):
                 t = pq.read_table(f, columns=cols, memory_map=True)
             if episodes is not None:
                 t = t.filter(
                     pc.is_in(t.column("episode_index"), value_set=pa.array(list(episodes), pa.int64()))
                 )
+            check_columns(t, features, f)
+            self._check_episode_ids(t, f)
             tables.append(t)
         table = pa.concat_tables(tables) if tables else pa.table({c: [] for c in cols})
+        if episodes is not None:
+            found = np.unique(_to_numpy(table.column("episode_index"))) if table.num_rows else []
+            lost = sorted({int(e) for e in episodes} - {int(e) for e in found})
+            if lost:  # meta/episodes names it, its data file holds none of its rows
+                more = f" and {len(lost) - 1} more" if len(lost) > 1 else ""
+                raise DataError(
+                    f"{self.root}/data: no rows with episode_index {lost[0]}{more} (meta/episodes lists "
+                    "them; data and metadata disagree)"
+                )
         if table.num_rows:
             table = table.sort_by("index")
         return self._assemble(table, wanted)
@@ -228,7 +293,9 @@ class Source:
     ) -> Iterator[dict[str, np.ndarray]]:
         """Stream low-dim features in batches of at most ``batch_frames`` (bounded memory)."""
         cols, wanted = self._columns_for(names)
+        features = [c for c in cols if c not in INDEX_COLUMNS]
         for f in self.data_files():
+            _read_columns(f, cols)
             with parquet_errors(f):
                 batches = pq.ParquetFile(f, memory_map=True).iter_batches(
                     batch_size=batch_frames, columns=cols
@@ -238,7 +305,10 @@ class Source:
                     batch = next(batches, None)
                 if batch is None:
                     break
-                yield self._assemble(pa.Table.from_batches([batch]), wanted)
+                table = pa.Table.from_batches([batch])
+                check_columns(table, features, f)
+                self._check_episode_ids(table, f)
+                yield self._assemble(table, wanted)
 
     def lerobot(self, episodes: Sequence[int] | None = None, **kwargs):
         """A ``LeRobotDataset`` over the same root (decodes images / video)."""

@@ -4,7 +4,8 @@ lerobot's loader reports bad metadata badly for a command line: ``fps: "abc"`` i
 ``codebase_version: v2.1`` a multi-line banner, and a missing ``meta/episodes`` a download of
 ``local/<name>`` from the Hub. It also takes ``info.json`` on trust: a wrong feature shape or episode
 count reaches training and the summaries. :func:`check_local_root` runs before lerobot on a local
-root, :func:`check_files` after it; together they cost O(episodes) plus one data row.
+root, :func:`check_files` after it; together they cost O(episodes) plus the data files' footers and
+one data row.
 """
 
 from __future__ import annotations
@@ -134,6 +135,70 @@ def _values_shape(value) -> list[int]:
     return list(np.shape(value)) or [1]
 
 
+def _check_episode_ranges(root: Path, eps) -> None:
+    """Episode ids are unique, and each episode's global frame range (``dataset_from_index`` /
+    ``dataset_to_index``) is its ``length`` long and starts where the previous one ends: a subset's
+    episodes are copied by these ranges, so one off by ten copies ten frames of its neighbour."""
+    where = root / "meta" / "episodes"
+    cols = [
+        c
+        for c in ("episode_index", "dataset_from_index", "dataset_to_index", "length")
+        if c in eps.column_names
+    ]
+    df = eps.select_columns(cols).to_pandas()
+    if "episode_index" in df and df["episode_index"].duplicated().any():
+        dup = int(df.loc[df["episode_index"].duplicated(), "episode_index"].iloc[0])
+        raise DataError(f"{where}: field 'episode_index': episode {dup} is listed twice")
+    if not {"dataset_from_index", "dataset_to_index", "length"} <= set(df):
+        return
+    df = df.sort_values("dataset_from_index", kind="stable")
+    lo, hi, n = (df[c].to_numpy(np.int64) for c in ("dataset_from_index", "dataset_to_index", "length"))
+    ep = df["episode_index"].to_numpy() if "episode_index" in df else np.arange(len(df))
+    bad = np.flatnonzero(hi - lo != n)
+    if len(bad):
+        i = int(bad[0])
+        raise DataError(
+            f"{where}: episode {int(ep[i])}: fields 'dataset_from_index' {lo[i]} and 'dataset_to_index' "
+            f"{hi[i]} span {hi[i] - lo[i]} frames, but its 'length' is {n[i]}"
+        )
+    gap = np.flatnonzero(lo[1:] != hi[:-1])
+    if lo[0] != 0 or len(gap):
+        i = 0 if lo[0] != 0 else int(gap[0]) + 1
+        start = 0 if i == 0 else int(hi[i - 1])
+        raise DataError(
+            f"{where}: episode {int(ep[i])}: field 'dataset_from_index' is {lo[i]}, but the episodes "
+            f"before it end at frame {start} (each episode's range starts where the previous one ends)"
+        )
+
+
+def _check_data_files(root: Path, meta) -> None:
+    """The local data files hold ``total_frames`` rows (footers only) and every declared non-camera
+    feature as a column: a declared feature no file holds would be copied into subsets as missing."""
+    files = sorted((root / "data").rglob("*.parquet"))
+    if not files:
+        return  # metadata only (see LAYOUT)
+    feats = meta.features
+    declared = [k for k, ft in feats.items() if ft.get("dtype") not in CAMERA_DTYPES]
+    rows = 0
+    for f in files:
+        try:
+            md = pq.read_metadata(f)
+        except (pa.ArrowException, OSError) as e:
+            raise DataError(f"{f}: cannot read this parquet file ({e.__class__.__name__}: {e})") from e
+        rows += md.num_rows
+        names = set(md.schema.to_arrow_schema().names)
+        missing = [k for k in declared if k not in names]
+        if missing:
+            raise DataError(
+                f"{f}: column '{missing[0]}' missing (meta/info.json declares feature '{missing[0]}')"
+            )
+    if rows != meta.total_frames:
+        raise DataError(
+            f"{root / 'meta' / 'info.json'}: field 'total_frames' is {meta.total_frames} but the data "
+            f"files hold {rows} rows"
+        )
+
+
 def check_files(root: Path, meta) -> None:
     """What lerobot takes on trust: ``total_frames`` against the episode lengths, and each
     non-camera feature's declared shape against the first row of the first episode's data file
@@ -149,6 +214,8 @@ def check_files(root: Path, meta) -> None:
                 f"{path}: field 'total_frames' is {meta.total_frames} "
                 f"but meta/episodes lengths sum to {frames}"
             )
+    _check_episode_ranges(root, eps)
+    _check_data_files(root, meta)
     if "data/chunk_index" in eps.column_names:
         c, f = eps[0]["data/chunk_index"], eps[0]["data/file_index"]
         data_file = root / meta.data_path.format(chunk_index=int(c), file_index=int(f))

@@ -185,11 +185,20 @@ def load_episode_skills(
         raise DataError(
             f"{f}: not found, so the skill gate cannot run (pass --no-skill-gate to rank without it)"
         )
-    df = pd.read_parquet(f)
+    from hsr_curate.data.source import parquet_errors
+
+    with parquet_errors(f):
+        df = pd.read_parquet(f)
     for col in ("episode_index", "skill_index"):
         if col not in df.columns:
             raise DataError(f"{f}: column '{col}' missing")
+        if not pd.api.types.is_integer_dtype(df[col]):  # 5.5 would be truncated to skill 5
+            raise DataError(f"{f}: field '{col}' must hold integers (dtype {df[col].dtype})")
+    if df["episode_index"].duplicated().any():
+        dup = int(df.loc[df["episode_index"].duplicated(), "episode_index"].iloc[0])
+        raise DataError(f"{f}: field 'episode_index': episode {dup} has more than one skill row")
     have = {int(s) for s in df["skill_index"].unique()}
+    out = df[["episode_index", "skill_index"]]
     if (Path(skills_dir) / SKILLS_FILE).is_file():
         ss = SkillSet.load(skills_dir)
         ss.check_source(prior, f)
@@ -198,13 +207,20 @@ def load_episode_skills(
             raise DataError(
                 f"{f}: field 'skill_index' has {bad[:5]}, not skills of {ss.root}/skills.json (k={ss.k})"
             )
-        return df[["episode_index", "skill_index"]], set(range(ss.k))
-    warn(f"{Path(skills_dir) / SKILLS_FILE}: not found; checking {f} against the prior's episodes only")
-    needed = prior.episodes["episode_index"] if needed is None else needed
-    missing = {int(e) for e in needed} - set(df["episode_index"].astype(int))
-    if missing:
-        raise DataError(
-            f"{f}: field 'episode_index' misses {len(missing)} of the prior's episodes "
-            f"(e.g. {sorted(missing)[:5]}): clustered from another prior?"
+        have = set(range(ss.k))
+    else:
+        warn(f"{Path(skills_dir) / SKILLS_FILE}: not found; checking {f} against the prior's episodes only")
+    # the fingerprint says which prior; the rows must still cover it (an edited table would drop
+    # episodes from the gate without a word)
+    prior_eps = {int(e) for e in prior.episodes["episode_index"]}
+    needed = prior_eps if needed is None else {int(e) for e in needed}
+    rows = {int(e) for e in df["episode_index"]}
+    missing, unknown = needed - rows, rows - prior_eps
+    if missing or unknown:
+        what = (
+            f"misses {len(missing)} of the prior's episodes (e.g. {sorted(missing)[:5]})"
+            if missing
+            else f"has {len(unknown)} episode(s) the prior lacks (e.g. {sorted(unknown)[:5]})"
         )
-    return df[["episode_index", "skill_index"]], have
+        raise DataError(f"{f}: field 'episode_index' {what}: clustered from another prior, or edited?")
+    return out, have

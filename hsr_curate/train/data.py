@@ -144,6 +144,14 @@ def load_frames(
         raise DataError(f"{src.root}: no frames for the requested episodes")
     task_col = _read_column(src, "task_index", episodes, low["index"])
     task_names = _task_names(src)
+    known = np.asarray([bool(t) for t in task_names] + [False])  # index len(names): out of range
+    unknown = ~known[np.minimum(task_col.astype(np.int64), len(task_names))]
+    if unknown.any():  # a frame would train under the instruction "" (or index past the table)
+        i = int(np.flatnonzero(unknown)[0])
+        raise DataError(
+            f"{src.root}/meta/tasks.parquet: no task with task_index {int(task_col[i])} (field 'task_index' "
+            f"of episode {int(low['episode_index'][i])}'s frames in data/)"
+        )
     if cameras is None:
         cameras = sorted(src.mapping.present_images(src.features)) if use_images else []
     images = np.zeros((n, len(cameras), 3, image_size, image_size), dtype=np.uint8)

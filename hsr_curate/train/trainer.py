@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hsr_curate.config import TrainConfig, config_default
+from hsr_curate.errors import HsrError
 from hsr_curate.fsutil import atomic_dir
 from hsr_curate.train.data import FrameData
 from hsr_curate.train.policy import BundledConfig, Normalizer, build_model, chunk_loss, save_checkpoint
@@ -272,6 +273,11 @@ def fit(
             step += 1
             done_here += 1
             lv = loss.item()
+            if not math.isfinite(lv):  # before any save: a NaN policy is never checkpointed
+                raise HsrError(
+                    f"train: the loss is {lv} at step {step} (phase '{phase.name}'): non-finite data, or a "
+                    "learning rate too high for it; no checkpoint of this step was written"
+                )
             running = lv if running is None else 0.95 * running + 0.05 * lv
             if step % opts.log_every == 0 or step == hi:
                 log.append({"step": step, "stage": phase.name, "loss": round(running, 6)})

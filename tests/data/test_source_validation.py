@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -196,3 +197,82 @@ def test_the_reports_reader_makes_the_same_info_checks(copy):
     with pytest.raises(DataError) as e:
         LiteDataset(root)
     assert str(e.value) == f"{root}/meta/info.json: field 'fps' must be a positive number (got 'abc')"
+
+
+def _rewrite(root: Path, rel: str, edit) -> Path:
+    """Rewrite the parquet file ``rel`` of ``root`` through ``edit(DataFrame) -> DataFrame``."""
+    import pandas as pd
+
+    f = next(iter(sorted(root.glob(rel))))
+    edit(pd.read_parquet(f)).to_parquet(f, index=False)
+    return f
+
+
+def _episode_meta(df):
+    """Episode 1's global range shifted by 2 frames (its length unchanged)."""
+    df = df.copy()
+    df.loc[df["episode_index"] == 1, ["dataset_from_index", "dataset_to_index"]] += 2
+    return df
+
+
+def _nan_action(df):
+    df = df.copy()
+    df.at[6, "action"] = [float("nan")] * 7  # episode 1, frame 1
+    return df
+
+
+def _ragged(df):
+    """Rows 3 and 4 of 8 and 6 values: the same number of values in all, so a reshape would pass
+    (and the first row, which opening checks, is as declared)."""
+    df = df.copy()
+    a0, a1 = list(df.at[3, "action"]), list(df.at[4, "action"])
+    df["action"] = df["action"].astype(object)
+    df.at[3, "action"], df.at[4, "action"] = [*a0, a1[0]], a1[1:]
+    return df
+
+
+@pytest.mark.parametrize(
+    ("rel", "edit", "opening", "message"),
+    [
+        ("meta/episodes/*/*.parquet", _episode_meta, True,
+         "episode 1: field 'dataset_from_index' is 7, but the episodes before it end at frame 5"),
+        ("meta/episodes/*/*.parquet", lambda df: df.assign(episode_index=[0, 1, 1]), True,
+         "meta/episodes: field 'episode_index': episode 1 is listed twice"),
+        ("data/*/*.parquet", lambda df: df.drop(columns=["action"]), True,
+         "column 'action' missing (meta/info.json declares feature 'action')"),
+        ("data/*/*.parquet", lambda df: df.iloc[:-2], True,
+         "meta/info.json: field 'total_frames' is 21 but the data files hold 19 rows"),
+        ("data/*/*.parquet", lambda df: df.assign(episode_index=df["episode_index"] + 100), False,
+         "file-000.parquet: rows with episode_index 100, which meta/episodes does not list"),
+        ("data/*/*.parquet", _nan_action, False, "column 'action' holds NaN or inf (episode 1, frame 1)"),
+        ("data/*/*.parquet", _ragged, False, "column 'action' has rows of 6 to 8 values"),
+    ],
+)  # fmt: skip
+def test_data_that_disagrees_with_itself_is_refused_naming_file_and_field(copy, rel, edit, opening, message):
+    """Before, each of these was read without a word (exit 0) into wrong frames: a neighbour's frames
+    copied into a subset, NaN behaviour scores, a declared column missing from copies, rows shifted by
+    a reshape, or a rerank stage silently empty. Checked when the dataset opens (its metadata and the
+    data files' footers) or when frames are read (the values)."""
+    from hsr_curate.train.data import load_frames
+
+    root = copy()
+    _rewrite(root, rel, edit)
+    with pytest.raises(DataError, match=re.escape(message)) as e:
+        load_frames(open_dataset(root), use_images=False) if not opening else open_dataset(root)
+    assert "\n" not in str(e.value) and str(e.value).startswith(str(root))
+    if opening:
+        return
+    with pytest.raises(DataError, match=re.escape(message)):  # the streamed read too (rerank, BR, ...)
+        for _ in open_dataset(root).iter_lowdim():
+            pass
+
+
+def test_a_frame_whose_task_index_is_not_in_tasks_parquet_is_refused(copy):
+    from hsr_curate.train.data import load_frames
+
+    root = copy()
+    _rewrite(
+        root, "data/*/*.parquet", lambda df: df.assign(task_index=df["task_index"].where(df.index < 6, 7))
+    )
+    with pytest.raises(DataError, match=re.escape("meta/tasks.parquet: no task with task_index 7")):
+        load_frames(open_dataset(root), use_images=False)

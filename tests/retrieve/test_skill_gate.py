@@ -144,3 +144,44 @@ def test_overwrite_never_deletes_an_input(synth, tmp_path):
     assert (data / "prior" / "meta" / "info.json").is_file() and (
         data / "target" / "meta" / "info.json"
     ).is_file()
+
+
+def _edited_skills(skills: Path, dest: Path, edit) -> Path:
+    import shutil
+
+    import pandas as pd
+
+    shutil.copytree(skills, dest)
+    f = dest / "episode_skills.parquet"
+    out = edit(pd.read_parquet(f))
+    if isinstance(out, bytes):
+        f.write_bytes(out)
+    else:
+        out.to_parquet(f, index=False)
+    return dest
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        # an episode dropped from the table, or renumbered: before, the gate silently left it out
+        (lambda df: df.iloc[1:], "field 'episode_index' misses 1 of the prior's episodes"),
+        (lambda df: df.assign(episode_index=df["episode_index"].replace({0: 999})), "misses 1 of the prior"),
+        (lambda df: df.assign(skill_index=df["skill_index"] + 0.5), "field 'skill_index' must hold integers"),
+        (
+            lambda df: df.assign(episode_index=df["episode_index"].replace({1: 0})),
+            "episode 0 has more than one",
+        ),
+        (lambda df: b"not parquet", "cannot read this parquet file"),
+    ],
+)
+def test_an_edited_or_damaged_episode_skills_table_is_refused(synth, skills, tmp_path, edit, message):
+    from hsr_curate.data import open_dataset
+    from hsr_curate.retrieve.inputs import load_episode_skills
+
+    bad = _edited_skills(skills, tmp_path / "skills", edit)
+    with pytest.raises(HsrError, match=message) as e:
+        load_episode_skills(bad, open_dataset(synth["prior"]))
+    assert str(e.value).startswith(str(bad / "episode_skills.parquet")) and "\n" not in str(e.value)
+    df, have = load_episode_skills(skills, open_dataset(synth["prior"]))  # the table as cluster wrote it
+    assert len(df) == open_dataset(synth["prior"]).num_episodes and have

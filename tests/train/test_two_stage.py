@@ -399,3 +399,28 @@ def test_train_with_source_actions_trains_on_the_segments_frames_and_warns_of_no
         train(target_root, retrieved_dir, tiny_config(retrieved_actions="source"), tmp_path / "x")
     with pytest.raises(ConfigError, match="bundled policy only"):
         train(target_root, ret, tiny_config(retrieved_actions="source", policy="lerobot:act"), tmp_path / "y")
+
+
+def test_a_non_finite_loss_stops_the_run_before_any_checkpoint(
+    tiny_config, target_root, tmp_path, monkeypatch
+):
+    """A NaN loss (non-finite data that got past the readers, or a learning rate that diverges) is an
+    error naming the step; before, training went on, printed ``loss nan`` and wrote a NaN policy."""
+    import torch
+
+    import hsr_curate.train.trainer as trainer
+
+    real = trainer.chunk_loss
+
+    def nan_at_step_2(pred, target, valid, loss):
+        calls["n"] += 1
+        out = real(pred, target, valid, loss)
+        return out * torch.nan if calls["n"] == 2 else out
+
+    calls = {"n": 0}
+    monkeypatch.setattr(trainer, "chunk_loss", nan_at_step_2)
+    with pytest.raises(HsrError, match=r"train: the loss is nan at step 2 \(phase 'bc'\)"):
+        train(target_root, None, tiny_config(mode="bc", save_every=1), tmp_path / "run", show_progress=False)
+    assert not (tmp_path / "run").exists()
+    last = work_dir_for(tmp_path / "run") / "checkpoints" / "last"
+    assert not last.exists() or json.loads((last / "policy.json").read_text())["step"] == 1  # not step 2
