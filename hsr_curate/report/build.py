@@ -20,7 +20,7 @@ from hsr_curate.console import dumps, warn
 from hsr_curate.errors import DataError, HsrError
 from hsr_curate.fsutil import atomic_dir
 from hsr_curate.report import plots, views
-from hsr_curate.report.artifacts import Located, Run, find_runs, labels, locate_inputs, read_json
+from hsr_curate.report.artifacts import Located, Run, find_runs, labels, locate_inputs
 from hsr_curate.report.lite import LiteDataset
 from hsr_curate.retrieve.inputs import slug
 
@@ -207,6 +207,25 @@ def _against_part(runs, names, colors, prior, target, camera, notes: list[str]) 
     return against
 
 
+def _read_plan(path: Path, task: str) -> dict:
+    """PLAN.json as retrieve reads it (``chosen.subtasks``), plus the lists only the page shows
+    (``candidates``, ``rejected``) checked for shape: one line naming the field, not a TypeError."""
+    from hsr_curate.retrieve.inputs import load_plan
+
+    _, data, file = load_plan(path, task)
+    for key in ("candidates", "rejected"):
+        items = data.get(key)
+        if items is None:
+            continue
+        if not isinstance(items, list) or not all(isinstance(c, dict) for c in items):
+            raise DataError(f"{file}: field '{key}' must be a list of objects")
+        for i, c in enumerate(items):
+            subs = c.get("subtasks")
+            if subs is not None and not (isinstance(subs, list) and all(isinstance(u, dict) for u in subs)):
+                raise DataError(f"{file}: field '{key}[{i}].subtasks' must be a list of objects")
+    return data
+
+
 def _target_page(
     runs: list[Run], names: list[str], colors: list[str], opts: Inputs, dsets: _Datasets, gt: dict | None
 ) -> dict:
@@ -219,7 +238,7 @@ def _target_page(
     target = dsets.get(next((x.target for x in located if x.target is not None), None))
     camera = prior.camera(opts.camera) if prior is not None else None
 
-    plan = read_json(loc.plan_file) if loc.plan_file is not None else None
+    plan = _read_plan(loc.plan_file, first.target_task) if loc.plan_file is not None else None
     sk = _skills_part(loc.skills_dir, first.target_task, plan, prior) if loc.skills_dir is not None else None
     plan_v = views.plan_view(plan, sk and sk["names"], sk and sk["colors"]) if plan is not None else None
     details, thumbs_note = _retrieved_part(

@@ -79,6 +79,8 @@ def load_plan(plan: Path | None, task: str) -> tuple[list[str], dict | None, Pat
     path = _plan_file(Path(plan), task)
     try:
         data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise HsrError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from e
     except (OSError, ValueError) as e:
         raise HsrError(f"{path}: not valid JSON ({e.__class__.__name__})") from e
     chosen = data.get("chosen") if isinstance(data, dict) else None

@@ -264,3 +264,37 @@ def test_all_tasks_output_gives_one_section_per_target(tmp_path):
     assert [r["target"] for r in res["runs"]] == list(tasks)
     assert [r["label"] for r in res["runs"]] == ["language", "language"]  # unique within each target
     assert any("no camera feature" in n for n in res["notes"])  # said on the page, not silently skipped
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda p: {**p, "chosen": [p["chosen"]]}, "field 'chosen.subtasks' is missing or empty"),
+        (lambda p: {**p, "candidates": [{"subtasks": 5}]}, "field 'candidates[0].subtasks' must be a list"),
+        (lambda p: {**p, "rejected": "none"}, "field 'rejected' must be a list of objects"),
+        (None, "not valid JSON ("),
+    ],
+)
+def test_report_plan_of_the_wrong_shape_is_one_line_naming_the_field(pipeline, tmp_path, edit, message):
+    """``report --plan``: the checks retrieve makes on PLAN.json, and the lists only the page reads;
+    before, an AttributeError / TypeError (exit 1, no file named)."""
+    from _helpers import invoke
+
+    plan = json.loads(Path(pipeline["plan"]).read_text())
+    bad = tmp_path / "PLAN.json"
+    bad.write_text(json.dumps(edit(plan)) if edit else "{not json")
+    res = invoke("report", str(pipeline["runs"]["hsr"]), "--plan", str(bad), "--out", str(tmp_path / "r"))
+    assert res.exit_code == 2 and f"{bad}: " in res.stderr and message in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def test_retrieve_names_the_line_and_column_of_a_plan_that_is_not_json(tmp_path):
+    from hsr_curate.errors import HsrError
+    from hsr_curate.retrieve.inputs import load_plan
+
+    bad = tmp_path / "PLAN.json"
+    bad.write_text('{"chosen": {"subtasks": [}\n')
+    with pytest.raises(
+        HsrError, match=re.escape(f"{bad}: not valid JSON (line 1, column 26: Expecting value)")
+    ):
+        load_plan(bad, "a task")
