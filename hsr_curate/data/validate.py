@@ -154,6 +154,11 @@ def _check_episode_ranges(root: Path, eps) -> None:
     df = df.sort_values("dataset_from_index", kind="stable")
     lo, hi, n = (df[c].to_numpy(np.int64) for c in ("dataset_from_index", "dataset_to_index", "length"))
     ep = df["episode_index"].to_numpy() if "episode_index" in df else np.arange(len(df))
+    empty = np.flatnonzero(n < 1)
+    if len(empty):
+        raise DataError(
+            f"{where}: episode {int(ep[empty[0]])}: field 'length' is {n[empty[0]]} (an episode has frames)"
+        )
     bad = np.flatnonzero(hi - lo != n)
     if len(bad):
         i = int(bad[0])

@@ -112,6 +112,7 @@ class _Tasks:
 
     def __init__(self, sources: Sequence[Source]) -> None:
         self.names: dict[str, int] = {}
+        self.roots = [s.root for s in sources]
         self.src_names = [[str(t) for t in s.meta.tasks.index] for s in sources]
         self.src_index = [s.meta.tasks["task_index"].to_numpy() for s in sources]
         self.maps = [
@@ -128,7 +129,10 @@ class _Tasks:
         for si in np.unique(source).tolist():
             bad = old[(src == si) & ((old < 0) | (old >= len(self.maps[si])))]
             if len(bad):
-                raise DataError(f"task_index {int(bad[0])} not in tasks.parquet of source {si}")
+                raise DataError(
+                    f"{self.roots[si]}/meta/tasks.parquet: no task with task_index {int(bad[0])} (field "
+                    "'task_index' of frames in data/)"
+                )
         width = max(len(m) for m in self.maps) + 1
         for k in _first_appearance(src * width + old):  # register in order of first appearance
             si, t = divmod(int(k), width)

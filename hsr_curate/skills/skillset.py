@@ -124,7 +124,10 @@ class SkillSet:
             raise DataError(f"{f}: not valid JSON ({e.msg} at line {e.lineno})") from e
         check_skills_data(data, f)
         c = root / CENTROIDS_FILE
-        cent = np.load(c) if c.is_file() else None
+        try:
+            cent = np.load(c, allow_pickle=False) if c.is_file() else None
+        except (ValueError, OSError, EOFError) as e:  # not an .npy array (or a pickle, never loaded)
+            raise DataError(f"{c}: not a NumPy .npy array of centroids ({e.__class__.__name__})") from e
         if cent is not None and len(cent) != len(data["skills"]):
             raise DataError(f"{c}: {len(cent)} centroids for {len(data['skills'])} skills")
         return cls(data, cent, root)

@@ -276,3 +276,18 @@ def test_a_frame_whose_task_index_is_not_in_tasks_parquet_is_refused(copy):
     )
     with pytest.raises(DataError, match=re.escape("meta/tasks.parquet: no task with task_index 7")):
         load_frames(open_dataset(root), use_images=False)
+
+
+def test_an_episode_without_frames_is_refused(copy):
+    """A 0-frame episode (lengths still summing to total_frames): before, score failed on a KeyError."""
+    root = copy()
+
+    def empty_first(df):
+        df = df.copy()
+        df.loc[df["episode_index"] == 1, "length"] += int(df.loc[df["episode_index"] == 0, "length"].iloc[0])
+        df.loc[df["episode_index"] == 0, "length"] = 0
+        return df
+
+    _rewrite(root, "meta/episodes/*/*.parquet", empty_first)
+    with pytest.raises(DataError, match=re.escape("meta/episodes: episode 0: field 'length' is 0")):
+        open_dataset(root)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -185,3 +186,15 @@ def test_an_edited_or_damaged_episode_skills_table_is_refused(synth, skills, tmp
     assert str(e.value).startswith(str(bad / "episode_skills.parquet")) and "\n" not in str(e.value)
     df, have = load_episode_skills(skills, open_dataset(synth["prior"]))  # the table as cluster wrote it
     assert len(df) == open_dataset(synth["prior"]).num_episodes and have
+
+
+def test_centroids_that_are_not_an_npy_array_are_refused_naming_the_file(skills, tmp_path):
+    import shutil
+
+    from hsr_curate.skills.skillset import SkillSet
+
+    bad = tmp_path / "skills"
+    shutil.copytree(skills, bad)
+    (bad / "centroids.npy").write_bytes(b"garbage, not .npy")
+    with pytest.raises(HsrError, match=re.escape(f"{bad / 'centroids.npy'}: not a NumPy .npy array")):
+        SkillSet.load(bad)
