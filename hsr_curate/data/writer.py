@@ -127,7 +127,7 @@ class _Tasks:
         seg = np.repeat(np.arange(len(lengths)), lengths)
         src = np.repeat(source, lengths)
         for si in np.unique(source).tolist():
-            bad = old[(src == si) & ((old < 0) | (old >= len(self.maps[si])))]
+            bad = old[(src == si) & ~np.isin(old, self.src_index[si])]
             if len(bad):
                 raise DataError(
                     f"{self.roots[si]}/meta/tasks.parquet: no task with task_index {int(bad[0])} (field "

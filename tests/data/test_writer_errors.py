@@ -116,3 +116,19 @@ def test_failure_midway_leaves_nothing(img, tmp_path, leftovers, monkeypatch):
     with pytest.raises(RuntimeError, match="disk on fire"):
         write_segments(img, [Segment(0, 0, 3), Segment(1, 0, 3)], tmp_path / "out")
     assert leftovers(tmp_path, "out") == []
+
+
+def test_a_frame_whose_task_is_not_in_tasks_parquet_is_refused_naming_the_file(tmp_path):
+    """Episode 0's task dropped from tasks.parquet (its index still inside the table's range):
+    before, an IndexError with no file named."""
+    import pandas as pd
+
+    from hsr_curate.data import make_synthetic_dataset
+
+    root = make_synthetic_dataset(tmp_path / "ds", n_episodes=3, length=5, image_shape=None)
+    f = root / "meta" / "tasks.parquet"
+    tasks = pd.read_parquet(f)
+    tasks[tasks["task_index"] != 0].to_parquet(f)
+    with pytest.raises(DataError, match=r"meta/tasks\.parquet: no task with task_index 0") as e:
+        write_episodes(open_dataset(root), [0], tmp_path / "out")
+    assert str(e.value).startswith(str(root)) and not (tmp_path / "out").exists()
