@@ -148,10 +148,10 @@ LOWDIM_TRAIN_DEFAULTS: dict[str, Any] = {
 LOWDIM_SCORE_DEFAULTS: dict[str, Any] = {k: LOWDIM_TRAIN_DEFAULTS[k] for k in ("batch_size", "use_images")}
 
 
-def _obs_defaults(data: Any, table: dict[str, Any]) -> Any:
-    """Fill the lowdim defaults of ``table`` for keys the caller did not set (``obs: lowdim``)."""
-    if isinstance(data, dict) and data.get("obs") == "lowdim":
-        data = {**table, **data}
+def _obs_defaults(data: Any, tables: dict[str, dict[str, Any]]) -> Any:
+    """Fill the defaults of ``tables[obs]`` (``StageConfig.obs_defaults``) for keys the caller did not set."""
+    if isinstance(data, dict) and data.get("obs") in tables:
+        data = {**tables[data["obs"]], **data}
     return data
 
 
@@ -183,7 +183,7 @@ class ScoreConfig(StageConfig):
     @model_validator(mode="before")
     @classmethod
     def _lowdim(cls, data: Any) -> Any:
-        return _obs_defaults(data, cls.obs_defaults["lowdim"])
+        return _obs_defaults(data, cls.obs_defaults)
 
 
 #: the openai planner's endpoint and model when neither the config nor $OPENAI_BASE_URL names one
@@ -429,7 +429,7 @@ class TrainConfig(StageConfig):
     @model_validator(mode="before")
     @classmethod
     def _lowdim(cls, data: Any) -> Any:
-        return _obs_defaults(data, cls.obs_defaults["lowdim"])
+        return _obs_defaults(data, cls.obs_defaults)
 
 
 CameraSet = Literal["both", "image", "none"]

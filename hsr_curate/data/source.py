@@ -74,32 +74,27 @@ def check_columns(table: pa.Table, keys: Sequence[str], path) -> None:
     for k in keys:
         col = table.column(k)
         arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
-        if pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type):
+        listed = pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type)
+        if listed:
             lengths = pc.list_value_length(arr)
             lo, hi = pc.min(lengths).as_py(), pc.max(lengths).as_py()
             if lo != hi:
                 raise DataError(
                     f"{path}: column '{k}' has rows of {lo} to {hi} values (a feature has one shape)"
                 )
-        values = _to_numpy(arr)
-        if values.dtype.kind == "f" and not np.isfinite(values).all():
+        flat = arr.flatten() if listed or pa.types.is_fixed_size_list(arr.type) else arr
+        # in pyarrow, without a copy (the reader converts the column to numpy once, after this
+        # check); a null reads as NaN there, so it counts as one
+        if pa.types.is_floating(flat.type) and (
+            flat.null_count > 0 or pc.all(pc.is_finite(flat)).as_py() is False
+        ):
+            values = _to_numpy(arr)
             row = int(np.flatnonzero(~np.isfinite(values.reshape(len(values), -1)).all(axis=1))[0])
             at = ""
             if "episode_index" in table.column_names and "frame_index" in table.column_names:
                 ep, fr = table.column("episode_index")[row].as_py(), table.column("frame_index")[row].as_py()
                 at = f" (episode {ep}, frame {fr})"
             raise DataError(f"{path}: column '{k}' holds NaN or inf{at}")
-
-
-def _read_columns(path: Path, cols: Sequence[str]) -> None:
-    """Refuse, naming the file and column, a data file without a column the read needs (pyarrow's
-    own error is a schema dump that names neither)."""
-    with parquet_errors(path):
-        names = set(pq.read_schema(path).names)
-    missing = [c for c in cols if c not in names]
-    if missing:
-        raise DataError(f"{path}: column '{missing[0]}' missing (meta/info.json declares it; the file has "
-                        f"{', '.join(sorted(names - {'__index_level_0__'}))})")  # fmt: skip
 
 
 @dataclass
@@ -264,7 +259,6 @@ class Source:
         features = [c for c in cols if c not in INDEX_COLUMNS]
         tables = []
         for f in self.data_files(episodes):
-            _read_columns(f, cols)
             with parquet_errors(f):
                 t = pq.read_table(f, columns=cols, memory_map=True)
             if episodes is not None:
@@ -295,7 +289,6 @@ class Source:
         cols, wanted = self._columns_for(names)
         features = [c for c in cols if c not in INDEX_COLUMNS]
         for f in self.data_files():
-            _read_columns(f, cols)
             with parquet_errors(f):
                 batches = pq.ParquetFile(f, memory_map=True).iter_batches(
                     batch_size=batch_frames, columns=cols

@@ -83,7 +83,7 @@ class TrainSet:
         w = self.frame_weights()
         return stable_hash(
             file_fingerprint(self.src.root / "meta"), file_fingerprint(self.src.root / "data"), seg,
-            None if w is None else w.tolist(), *([self.context] if self.context else []),
+            None if w is None else w.tolist(),  # with context, its zero-weight frames are in w
         )  # fmt: skip
 
     def frame_weights(self) -> np.ndarray | None:
@@ -344,7 +344,7 @@ def train(
     check_writable(
         out, overwrite, inputs=[target if not isinstance(target, Source) else target.root, retrieved_dir]
     )
-    if config.retrieved_actions == "source" and not config.policy.startswith("bundled"):
+    if config.retrieved_actions == "source" and config.policy != "bundled":
         raise ConfigError(
             f"--retrieved-actions source: the bundled policy only (--policy {config.policy} reads the "
             "written subsets, whose segments are episodes)"
